@@ -20,7 +20,7 @@ from playmap.classify import (
     classify,
     classify_stick_slip,
 )
-from playmap.classify.slips import drop_signal, range_max, slips_from_stuck
+from playmap.classify.slips import detect_drops, drop_signal, range_max, slips_from_stuck
 from playmap.schema import VARIABLES, Regime
 
 FS_HZ = 44100.0
@@ -259,6 +259,59 @@ def test_fragmented_flyback_is_one_slip_when_beta_is_known() -> None:
         stuck[cut + k] = True
     assert classify_stick_slip(stuck, FS_HZ, F0_HZ, beta=BETA).regime is Regime.helmholtz
     assert classify_stick_slip(stuck, FS_HZ, F0_HZ).regime is Regime.double_slip
+
+
+def test_fragmented_flyback_is_timed_by_the_middle_of_its_sliding() -> None:
+    # a short first fragment, a 3-sample re-stick, then the rest: the group is timed by the
+    # distance-weighted middle of its fragments (the whole flyback), not the larger fragment
+    slips = helmholtz_slips(0.02)
+    length = int(round(BETA / F0_HZ * FS_HZ))
+    stuck = stuck_from_slips(slips)
+    cut = np.round(slips * FS_HZ).astype(int) + length // 4
+    for k in range(3):
+        stuck[cut + k] = True
+    res = slips_from_stuck(
+        stuck,
+        FS_HZ,
+        F0_HZ,
+        min_slip_periods=0.005,
+        min_stick_periods=0.0,
+        min_slip_fraction=0.15,
+        local_window_periods=1.0,
+        slip_speed_m_s=np.where(stuck, 0.0, 1.0),
+        merge_periods=BETA,
+    )
+    assert res.slip_s.size == slips.size
+    whole_middle = (np.round(slips * FS_HZ) + 0.5 * length) / FS_HZ
+    assert np.max(np.abs(res.slip_s - whole_middle)) * FS_HZ < 2.0
+
+
+def test_weak_drop_is_read_against_the_ramp_beside_it() -> None:
+    # beta 0.18, drops smeared over 0.6 beta T and a secondary of 0.2 at T/2: the slips fill
+    # most of each period, so a per-period median would sit above the ramp and read the
+    # secondary at about 0.08 of the main drop
+    beta = 0.18
+    slips = helmholtz_slips(0.01)
+    sec = slips[:-1] + 0.45 / F0_HZ
+    s = np.sort(np.concatenate([slips, sec]))
+    x = sawtooth(
+        s, np.where(np.isin(s, sec), 0.2, 1.0), beta=beta, ripple=0.0, corner_s=0.6 * beta / F0_HZ
+    )
+    det = detect_drops(
+        x,
+        FS_HZ,
+        F0_HZ,
+        window_s=beta / F0_HZ,
+        local_threshold=0.05,
+        local_window_periods=1.0,
+        scale_quantile=0.9,
+        min_drop_snr=6.0,
+        min_drop_scale=0.03,
+    )
+    weak = det.relative[det.relative < 0.5]
+    assert weak.size >= sec.size - 1
+    # (the last ones are cut short by the end of the record)
+    np.testing.assert_allclose(weak[:-1], 0.2, atol=0.01)
 
 
 def test_stick_slip_double_slip_and_no_slip() -> None:

@@ -42,7 +42,8 @@ class StuckSlips:
     ----------
     slip_s : float64 (k,), slip times, s: the middle of each slipping interval. In Helmholtz
         motion that is when the corner born at the slip reflects at the bridge, i.e. the
-        bridge-force drop, so both paths time a slip alike.
+        bridge-force drop, so both paths time a slip alike. A fragmented flyback (merged
+        fragments) is timed by the distance-weighted mean of its fragments' middles.
     onset_s : float64 (k,), slip onsets (first slipping sample), s.
     duration_s : float64 (k,), slip durations, s.
     relative : float64 (k,), each slip's strength over the strongest within the local window.
@@ -104,6 +105,7 @@ def slips_from_stuck(
     starts, ends, dur = starts[keep], ends[keep], dur[keep]
     if starts.size == 0:
         return none
+    centre = starts + 0.5 * dur
     if slip_speed_m_s is None:
         strength = dur
     else:
@@ -117,10 +119,14 @@ def slips_from_stuck(
         new_group = np.concatenate([[True], np.diff(starts) >= merge_periods * period_samples])
         first = np.flatnonzero(new_group)
         group = np.cumsum(new_group) - 1
-        # the group is timed by its strongest fragment (the one the bridge sees)
+        # the group is timed by the distance-weighted mean of its fragments' middles: the
+        # bridge sees one drop, centred where the flyback's sliding is centred
         order = np.lexsort((-strength, group))
         best = order[np.concatenate([[True], group[order][1:] != group[order][:-1]])]
-        strength = np.add.reduceat(strength, first)
+        total = np.add.reduceat(strength, first)
+        weight = strength if bool(np.all(total > 0.0)) else np.ones_like(strength)
+        centre = np.add.reduceat(centre * weight, first) / np.add.reduceat(weight, first)
+        strength = total
         starts, ends = starts[best], ends[best]
         dur = (ends - starts).astype(np.float64)
     span = local_window_periods * period_samples
@@ -130,7 +136,7 @@ def slips_from_stuck(
     keep = relative >= min_slip_fraction
     onset, dur = starts[keep], dur[keep]
     return StuckSlips(
-        (onset + 0.5 * dur) / sample_rate_hz,
+        centre[keep] / sample_rate_hz,
         onset / sample_rate_hz,
         dur / sample_rate_hz,
         relative[keep],
@@ -161,7 +167,8 @@ class DropDetection:
     Attributes
     ----------
     slip_s : float64 (k,), drop times (step centre), s.
-    drop : float64 (k,), drop heights in the signal's units (polarity removed).
+    drop : float64 (k,), drop heights in the signal's units (polarity removed), each over
+        the filter's level on the ramp beside it.
     relative : float64 (k,), each drop over the largest within the local window.
     polarity : +1 if the signal falls at slips, -1 if it was inverted.
     scale : the typical large drop per period, signal units (the threshold reference).
@@ -259,10 +266,10 @@ def detect_drops(
         return empty
     dc = d - d.mean()
     polarity = -1 if float(np.sum(dc * dc * dc)) > 0.0 else 1  # sign of the skew
-    q = -d if polarity == 1 else d  # positive at drops
+    raw = -d if polarity == 1 else d  # positive at drops
     period = sample_rate_hz / f0_hz
     block = max(1, int(round(period)))
-    q = q - _block_baseline(q, block)
+    q = raw - _block_baseline(raw, block)
     scale = float(np.quantile(_block_max(q, block), scale_quantile))
     noise = white_noise_sigma(x) * np.sqrt(2.0 / w)
     detection = DropDetection(np.empty(0), np.empty(0), np.empty(0), polarity, scale, noise, w, q)
@@ -280,9 +287,15 @@ def detect_drops(
     order = np.lexsort((-q[peak], group))
     first = np.concatenate([[True], group[order][1:] != group[order][:-1]])
     peak = np.sort(peak[order[first]])
+    # each drop's height over the ramp right beside it (the per-period median is only a
+    # screen: slips filling much of a period lift it and bias weak drops down)
+    vals = raw[peak] - _stick_level(raw, peak, w)
+    ok = vals > floor
+    peak, vals = peak[ok], vals[ok]
+    if peak.size == 0:
+        return detection
     # local reference: the largest drop within +-local_window_periods
     span = max(1, int(round(local_window_periods * period)))
-    vals = q[peak]
     lo = np.searchsorted(peak, peak - span, side="left")
     hi = np.searchsorted(peak, peak + span, side="right")
     relative = vals / range_max(vals, lo, hi)
@@ -293,7 +306,21 @@ def detect_drops(
     curv = y0 - 2.0 * y1 + y2
     frac = np.where(curv < 0.0, 0.5 * (y0 - y2) / np.where(curv < 0.0, curv, -1.0), 0.0)
     slip_s = (peak + w + np.clip(frac, -0.5, 0.5)) / sample_rate_hz
-    return DropDetection(slip_s, q[peak], relative, polarity, scale, noise, w, q)
+    return DropDetection(slip_s, vals[keep], relative, polarity, scale, noise, w, q)
+
+
+def _stick_level(raw: np.ndarray, peak: np.ndarray, w: int, points: int = 5) -> np.ndarray:
+    """The step filter's level on the ramp beside each drop at ``peak``.
+
+    A step's response is a triangle of half-width ``w``; just outside it the filter reads the
+    ramp (``-s w`` for a rise of slope ``s``). Each side's level is the median of ``points``
+    samples over ``[w, 1.5 w]`` from the peak; the lower side is kept, since a neighbouring
+    drop (a fragment, a secondary slip) can only lift the side it is on.
+    """
+    off = w + (w // 2 * np.arange(points)) // (points - 1)
+    idx = np.clip(peak[:, None] + np.concatenate([-off, off]), 0, raw.size - 1)
+    side = np.sort(raw[idx].reshape(peak.size, 2, points), axis=2)[:, :, points // 2]
+    return side.min(axis=1)
 
 
 def range_max(vals: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
