@@ -250,6 +250,29 @@ def test_stuck_flicker_and_partial_slips_are_not_slips() -> None:
     assert classify_stick_slip(stuck, FS_HZ, F0_HZ).regime is Regime.helmholtz
 
 
+def test_a_slip_cut_off_by_the_end_of_the_record_is_not_counted() -> None:
+    # Helmholtz from the first slip; the record ends a third of the way into a slip, whose
+    # middle (its time) is then unknown: counted, it would end the Helmholtz run early
+    slips = helmholtz_slips(0.02)
+    length = int(round(BETA / F0_HZ * FS_HZ))
+    end = int(round(slips[-1] * FS_HZ)) + length // 3
+    stuck = stuck_from_slips(slips)[:end]
+    assert not stuck[-1]
+    res = classify_stick_slip(stuck, FS_HZ, F0_HZ, beta=BETA)
+    assert res.regime is Regime.helmholtz
+    assert res.pre_helmholtz_periods == pytest.approx(0.0)
+    found = slips_from_stuck(
+        stuck,
+        FS_HZ,
+        F0_HZ,
+        min_slip_periods=0.005,
+        min_stick_periods=0.005,
+        min_slip_fraction=0.15,
+        local_window_periods=1.0,
+    )
+    assert found.slip_s.size == slips.size - 1
+
+
 def test_fragmented_flyback_is_one_slip_when_beta_is_known() -> None:
     # every slip broken by a 3-sample re-stick a third of the way through
     slips = helmholtz_slips(0.02)

@@ -142,11 +142,6 @@ def test_pre_helmholtz_duration_mostly_within_a_few_periods(labelled_set: list[L
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=True,
-    reason="acceptance (1b) not met yet: 0.897 (165/184) within +-1 period (see classifier.md): "
-    "weak secondary slips fading over several periods are dated differently by the two paths",
-)
 def test_pre_helmholtz_duration_within_one_period(labelled_set: list[Labelled]) -> None:
     fraction, n = _pre_helmholtz_agreement(labelled_set)
     assert n >= 50

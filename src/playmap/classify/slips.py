@@ -74,7 +74,8 @@ def slips_from_stuck(
     shorter than ``min_slip_periods`` are flicker too. Slips shorter than ``min_slip_fraction``
     of the longest slip starting within ``local_window_periods`` either side are partial
     slips: they hardly move the string, leave no clear drop at the bridge, and are not
-    counted. A record that starts sliding has no slip until its first stick ends.
+    counted. A record that starts sliding has no slip until its first stick ends; a slip
+    still in progress when the record ends is incomplete and not counted.
 
     Parameters
     ----------
@@ -105,6 +106,9 @@ def slips_from_stuck(
     starts, ends, dur = starts[keep], ends[keep], dur[keep]
     if starts.size == 0:
         return none
+    # a slip still sliding when the record ends is incomplete: its middle (the time) and its
+    # size are unknown, so it is left out (with any fragments merged into it below)
+    open_at_end = bool(not st[-1] and ends[-1] == st.size)
     centre = starts + 0.5 * dur
     if slip_speed_m_s is None:
         strength = dur
@@ -129,6 +133,10 @@ def slips_from_stuck(
         strength = total
         starts, ends = starts[best], ends[best]
         dur = (ends - starts).astype(np.float64)
+    if open_at_end:
+        starts, dur, centre, strength = starts[:-1], dur[:-1], centre[:-1], strength[:-1]
+        if starts.size == 0:
+            return none
     span = local_window_periods * period_samples
     lo = np.searchsorted(starts, starts - span, side="left")
     hi = np.searchsorted(starts, starts + span, side="right")
