@@ -221,25 +221,7 @@ def diagnoses(tmp_path_factory) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(
-    "effect",
-    [
-        pytest.param(
-            name,
-            marks=pytest.mark.xfail(
-                reason="thermal friction with the model's current defaults (cooling time "
-                "0.1 ms, far below a period) acts as an instantaneous velocity-dependent "
-                "friction, which recalibrating the friction curve absorbs (mu_d falls to "
-                "about 0.13); identifying it needs a thermal memory near a period and a "
-                "candidate that fits the cooling time (see docs/design/residual-metric.md)",
-                strict=False,
-            ),
-        )
-        if name == "thermal"
-        else name
-        for name in HIDDEN
-    ],
-)
+@pytest.mark.parametrize("effect", list(HIDDEN))
 def test_diagnose_names_the_hidden_effect(diagnoses, effect):
     folder, out, report = diagnoses(effect)
     # nothing in the folder names the effect

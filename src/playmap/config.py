@@ -527,12 +527,20 @@ class ContactGrowthEffect:
 class ThermalEffect(ThermalParams):
     """Thermal softening on top of a steady-curve law: mu_curve(dv) * mu(T) / mu(T_ambient).
 
-    Same parameters, defaults and heat models as :class:`ThermalParams` (docs/design/thermal.md);
-    the temperature is driven by the curve law's own friction power.
+    Same parameters and heat models as :class:`ThermalParams`, the temperature driven by the
+    curve law's own friction power, but a different temperature: a steady-sliding curve already
+    contains the junctions' flash heating, so the effect adds the *nominal-contact* temperature,
+    the one with memory (docs/design/thermal.md). ``cooling_time_s`` = 5 ms, the time the bow
+    hair takes to pass a contact about 0.5 mm wide at 0.1 m/s (fresh rosin advected in);
+    ``heat_capacity_j_k_per_n`` = 5e-6, a steady gain of 1000 K per m/s, so that at the
+    nominal cello D settings the contact runs at about 50 C with a swing of about 30 K per
+    Helmholtz cycle (the brief quotes about 70 C and 30 K).
     """
 
     SECTION: ClassVar[str] = "effects.thermal"
     enabled: bool = False
+    cooling_time_s: float = 5e-3
+    heat_capacity_j_k_per_n: float = 5e-6
 
     def __post_init__(self) -> None:
         self.validate(self.SECTION)

@@ -67,9 +67,10 @@ class Candidate:
     trades_dynamic: bool = False
 
 
-#: The thermal model's own defaults (its physics owner tunes them): the fitted range is set
-#: around them, so the bounds follow the model (heat capacity from a tenth to 30 times the
-#: default; the hot coefficient from 15 % to 95 % of the cold one).
+#: The thermal effect's own defaults (a nominal-contact temperature with memory, config.py):
+#: the fitted range is set around them, so the bounds follow the model (cooling time from a
+#: tenth to 10 times the default, i.e. memory from under a tenth of a period to several
+#: periods; heat capacity from a tenth to 30 times the default).
 _THERMAL = ThermalEffect()
 
 #: The base model refitted like a candidate (no effect): the fair comparison for every one.
@@ -90,10 +91,11 @@ CANDIDATES: tuple[Candidate, ...] = (
         "thermal",
         (
             Param(
-                "mu_hot",
-                "effects.thermal.mu_hot",
-                0.15 * _THERMAL.mu_cold,
-                0.95 * _THERMAL.mu_cold,
+                "cooling_time_s",
+                "effects.thermal.cooling_time_s",
+                _THERMAL.cooling_time_s / 10.0,
+                _THERMAL.cooling_time_s * 10.0,
+                log=True,
             ),
             Param(
                 "heat_capacity_j_k_per_n",
@@ -103,8 +105,9 @@ CANDIDATES: tuple[Candidate, ...] = (
                 log=True,
             ),
         ),
-        (0.95 * _THERMAL.mu_cold, _THERMAL.heat_capacity_j_k_per_n * 30.0),
-        "slip phase and Helmholtz corner change shape; nothing before the first slip",
+        (_THERMAL.cooling_time_s, _THERMAL.heat_capacity_j_k_per_n * 30.0),
+        "a cold first slip, hotter and weaker slips once the contact has warmed; slip phase "
+        "and Helmholtz corner change shape; nothing before the first slip",
         trades_dynamic=True,
     ),
     Candidate(
