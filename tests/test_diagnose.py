@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -284,10 +285,14 @@ def test_report_files_figures_and_improved_config(diagnoses):
 
 
 @pytest.mark.slow
-def test_cli_writes_report_summary_figures_and_config(tmp_path):
+def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
+    import playmap.cli.diagnose
     from playmap.cli import app
+
+    # the runner's stderr is no terminal: draw the bars as on one
+    monkeypatch.setattr(playmap.cli.diagnose, "progress_enabled", lambda quiet: not quiet)
 
     folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(1.0, 4.0))
     report = tmp_path / "out" / "r.json"
@@ -305,11 +310,15 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path):
             "0",
             "--budget",
             "0.2",
-            "--quiet",
         ],
     )
     assert result.exit_code == 0, result.output
     assert "best effect:" in result.output
+    # a line and a progress bar per stage, each bar completed
+    for stage in range(1, 8):
+        assert f"diagnose: [{stage}/7]" in result.output
+    for bar in ("classify", "calibrate", "noise", "search", "report"):
+        assert re.search(rf"diagnose {bar} \[#{{24}}\] (\d+)/\1 ", result.output), bar
     data = json.loads(report.read_text())
     assert data["best_effect"] in {
         "none",

@@ -142,16 +142,18 @@ def map_unordered(
 
 
 class ProgressBar:
-    """A one-line text progress bar: cells done/total, rate, ETA (redrawn at most 10 times/s).
+    """A one-line text progress bar: items done/total, rate, ETA (redrawn at most 10 times/s).
 
     Parameters
     ----------
     total
-        Cells to compute in this run.
+        Items (cells by default) to compute in this run.
     stream
         Where to draw (stderr by default). Nothing is drawn when ``enabled`` is False.
     label
         Text in front of the bar.
+    unit
+        What is counted.
     """
 
     def __init__(
@@ -161,8 +163,10 @@ class ProgressBar:
         stream: IO[str] | None = None,
         enabled: bool = True,
         label: str = "sweep",
+        unit: str = "cells",
     ) -> None:
         self.total = max(0, int(total))
+        self.unit = unit
         self.done = 0
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
@@ -171,8 +175,8 @@ class ProgressBar:
         self._last = 0.0
 
     def update(self, n: int) -> None:
-        """Count ``n`` more cells as done and redraw if due."""
-        self.done += n
+        """Count ``n`` more items as done and redraw if due."""
+        self.done = min(self.total, self.done + n)
         now = time.perf_counter()
         if self.enabled and (now - self._last >= 0.1 or self.done >= self.total):
             self._last = now
@@ -191,8 +195,21 @@ class ProgressBar:
             eta = "--:--" if self.done < self.total else _clock(0)
         return (
             f"{self.label} [{'#' * filled}{'.' * (width - filled)}] {self.done}/{self.total} "
-            f"cells {100 * frac:3.0f}%  {rate:.1f} cells/s  ETA {eta}"
+            f"{self.unit} {100 * frac:3.0f}%  {rate:.1f} {self.unit}/s  ETA {eta}"
         )
+
+    def message(self, text: str) -> None:
+        """Print a line of text above the bar (the bar is redrawn under it)."""
+        if self.enabled:
+            now = time.perf_counter()
+            blank = " " * len(self.render(now - self._start))
+            self.stream.write(f"\r{blank}\r{text}\n" + self.render(now - self._start))
+            self.stream.flush()
+
+    def finish(self) -> None:
+        """Count everything as done (work estimated from above needed less) and end the line."""
+        self.update(self.total - self.done)
+        self.close()
 
     def close(self) -> None:
         """End the line."""

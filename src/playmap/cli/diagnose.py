@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from playmap.cli._common import STATE, handle_errors
+from playmap.cli._common import STATE, handle_errors, progress_enabled
 
 
 def register(app: typer.Typer) -> None:
@@ -63,7 +63,7 @@ def diagnose_command(
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of folds, optimiser, perturbations, bootstrap.")
     ] = 0,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines or bars.")] = False,
 ) -> None:
     """Which missing physical effect explains a recorded session? Calibrate, search, report.
 
@@ -81,6 +81,7 @@ def diagnose_command(
         out_config=out_config,
         workers=workers,
         progress=not (quiet or STATE["quiet"]),
+        bars=progress_enabled(quiet),
         seed=seed,
         budget=budget,
     )

@@ -41,6 +41,10 @@ __all__ = ["Report", "diagnose", "improved_sweep_toml"]
 
 #: A component counts as removed when the chosen effect lowers it by this share or more.
 REMOVED_SHARE = 0.3
+#: Stage 1 of the calibration: points of the mu_s grid.
+CALIBRATION_GRID_POINTS = 9
+#: Re-simulations of the calibrated model with tiny perturbations (the noise spread).
+NOISE_PERTURBATIONS = 4
 
 
 @contextlib.contextmanager
@@ -54,6 +58,32 @@ def _client(workers: int | None, n_tasks: int) -> Iterator[Any]:
         return
     with open_client(n) as client:
         yield client
+
+
+@contextlib.contextmanager
+def _stage_bar(
+    enabled: bool, label: str, total: int, unit: str, evaluator: Evaluator | None = None
+) -> Iterator[Any]:
+    """A progress bar for one stage; with ``evaluator``, it counts the run simulations.
+
+    ``total`` may be an upper bound (optimisers stop early): the bar completes when the stage
+    ends.
+    """
+    from playmap.executor import ProgressBar
+
+    bar = ProgressBar(total, enabled=enabled, label=f"diagnose {label}", unit=unit)
+    if evaluator is not None:
+        evaluator.on_simulated = bar.update
+    try:
+        yield bar
+    except BaseException:
+        bar.close()
+        raise
+    else:
+        bar.finish()
+    finally:
+        if evaluator is not None:
+            evaluator.on_simulated = None
 
 
 def _model_rate(rates: list[float], betas: list[float], f0_hz: float) -> float:
@@ -101,6 +131,7 @@ def diagnose(
     out_config: str | Path | None = None,
     workers: int | None = None,
     progress: bool = False,
+    bars: bool | None = None,
     seed: int = 0,
     folds: int = 3,
     sample_rate_hz: float | None = None,
@@ -119,6 +150,7 @@ def diagnose(
     workers : parallel worker processes (Dask local cluster); default the machine's cores;
         0 or 1 computes in this process.
     progress : print one line per stage on stderr.
+    bars : also draw a progress bar per stage (default: with ``progress`` on a terminal).
     seed : seed of every random choice (folds, optimiser, perturbations, bootstrap).
     folds : cross-validation folds over runs (2-3 for 12-24 runs).
     sample_rate_hz : model sample rate, Hz (default: the recordings' rate, see
@@ -147,6 +179,7 @@ def diagnose(
         timings[name] = round(time.perf_counter() - t0, 3)
         return time.perf_counter()
 
+    show = progress and (sys.stderr.isatty() if bars is None else bars)
     fcfg = features or FeatureConfig()
     rcfg = residual or ResidualConfig()
     session = read_session(session_path)  # refuses a bad session before any work
@@ -160,28 +193,30 @@ def diagnose(
     measured = []
     measured_regimes: list[str] = []
     rates: list[float] = []
-    for r in session.runs:
-        x, fs = r.load_signal()
-        rates.append(fs)
-        cls = classify(
-            x,
-            fs,
-            session.f0_hz,
-            bow_speed_m_s=r.bow_speed_m_s,
-            beta=r.beta,
-            z0_kg_s=session.z0_kg_s,
-        )
-        measured_regimes.append(cls.regime.name)
-        measured.append(extract_features(x, fs, session.f0_hz, r.beta, r.force_n, fcfg))
-        gestures.append(
-            GestureSpec(
-                force_n=r.force_n,
-                beta=r.beta,
+    with _stage_bar(show, "classify", n, "runs") as bar:
+        for r in session.runs:
+            x, fs = r.load_signal()
+            rates.append(fs)
+            cls = classify(
+                x,
+                fs,
+                session.f0_hz,
                 bow_speed_m_s=r.bow_speed_m_s,
-                accel_m_s2=None if r.step_start else r.accel_m_s2,
-                duration_s=x.size / fs,
+                beta=r.beta,
+                z0_kg_s=session.z0_kg_s,
             )
-        )
+            measured_regimes.append(cls.regime.name)
+            measured.append(extract_features(x, fs, session.f0_hz, r.beta, r.force_n, fcfg))
+            gestures.append(
+                GestureSpec(
+                    force_n=r.force_n,
+                    beta=r.beta,
+                    bow_speed_m_s=r.bow_speed_m_s,
+                    accel_m_s2=None if r.step_start else r.accel_m_s2,
+                    duration_s=x.size / fs,
+                )
+            )
+            bar.update(1)
     t0 = lap("classify", t0)
     counts = {k: measured_regimes.count(k) for k in sorted(set(measured_regimes))}
     say(f"[2/7] classified {n} runs: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
@@ -206,9 +241,17 @@ def diagnose(
         )
         # 2-3. simulate with the base model and calibrate it
         say(f"[3/7] calibrating the base model (friction mu_s, mu_d, v0) at {fs_model:g} Hz")
-        cal: Calibration = calibrate_base(
-            ev, seed=seed, popsize=popsize, maxiter=max(2, int(round(10 * budget)))
-        )
+        cal_iter = max(2, int(round(10 * budget)))
+        # at most: the nominal model, the mu_s grid and every generation of the evolution
+        cal_models = 1 + CALIBRATION_GRID_POINTS + popsize * 3 * (cal_iter + 1)
+        with _stage_bar(show, "calibrate", n * cal_models, "simulations", ev):
+            cal: Calibration = calibrate_base(
+                ev,
+                seed=seed,
+                grid_points=CALIBRATION_GRID_POINTS,
+                popsize=popsize,
+                maxiter=cal_iter,
+            )
         t0 = lap("calibrate", t0)
         say(
             f"      nominal error {cal.error_nominal:.4f} -> calibrated {cal.error:.4f} ("
@@ -217,21 +260,25 @@ def diagnose(
         )
         # 6a. the noise spread
         say("[4/7] estimating the spread from noise and sensitive dependence")
-        noise = estimate_noise(ev, cal, seed=seed)
+        with _stage_bar(show, "noise", n * (NOISE_PERTURBATIONS + 1), "simulations", ev):
+            noise = estimate_noise(ev, cal, seed=seed, n_perturbations=NOISE_PERTURBATIONS)
         t0 = lap("noise", t0)
         # 5. candidates, cross-validated
         say(
             f"[5/7] trying {len(CANDIDATES)} candidate effects, {len(rng_folds)}-fold "
             "cross-validation over runs"
         )
-        results, base_cv = run_search(
-            ev,
-            cal,
-            rng_folds,
-            seed=seed,
-            maxiter=max(2, int(round(6 * budget))),
-            log=lambda m: say("      " + m),
-        )
+        fits = (len(CANDIDATES) + 1) * len(rng_folds)  # the base model is refitted too
+        with _stage_bar(show, "search", fits, "fold fits") as bar:
+            results, base_cv = run_search(
+                ev,
+                cal,
+                rng_folds,
+                seed=seed,
+                maxiter=max(2, int(round(6 * budget))),
+                log=lambda m: bar.message("diagnose:       " + m) if show else say("      " + m),
+                on_fold=lambda: bar.update(1),
+            )
         t0 = lap("search", t0)
         base_losses = base_cv.run_losses
         decision = decide(results, noise)
@@ -269,22 +316,24 @@ def diagnose(
         regimes_before: list[str] = []
         regimes_after: list[str] = []
         waves: dict[tuple[str, int], tuple[np.ndarray, float]] = {}
-        for i, g in enumerate(gestures):
-            for label, cfg in (("before", cal.config), ("after", after_config)):
-                try:
-                    x, fs = simulate_waveform(cfg, g)
-                    name = classify(
-                        x,
-                        fs,
-                        session.f0_hz,
-                        bow_speed_m_s=g.bow_speed_m_s,
-                        beta=g.beta,
-                        z0_kg_s=session.z0_kg_s,
-                    ).regime.name
-                except Exception:  # a failed simulation is reported, not fatal
-                    x, fs, name = np.zeros(1), fs_model, "failed"
-                waves[(label, i)] = (x, fs)
-                (regimes_before if label == "before" else regimes_after).append(name)
+        with _stage_bar(show, "report", 2 * n, "simulations") as bar:
+            for i, g in enumerate(gestures):
+                for label, cfg in (("before", cal.config), ("after", after_config)):
+                    try:
+                        x, fs = simulate_waveform(cfg, g)
+                        name = classify(
+                            x,
+                            fs,
+                            session.f0_hz,
+                            bow_speed_m_s=g.bow_speed_m_s,
+                            beta=g.beta,
+                            z0_kg_s=session.z0_kg_s,
+                        ).regime.name
+                    except Exception:  # a failed simulation is reported, not fatal
+                        x, fs, name = np.zeros(1), fs_model, "failed"
+                    waves[(label, i)] = (x, fs)
+                    (regimes_before if label == "before" else regimes_after).append(name)
+                    bar.update(1)
         gain = base_losses - losses_after
         picks: list[tuple[int, str]] = [(int(np.argmax(gain)), "largest improvement")]
         order = np.argsort(base_losses)

@@ -274,6 +274,8 @@ class Evaluator:
         self._cache: dict[tuple[Any, int], RunFeatures | None] = {}
         self.simulations = 0
         self.seconds = 0.0
+        #: called with the number of run simulations each time some finish (progress bars)
+        self.on_simulated: Callable[[int], None] | None = None
 
     @property
     def n_runs(self) -> int:
@@ -302,6 +304,8 @@ class Evaluator:
             for index, feats in items:
                 self._cache[(key, index)] = feats
                 self.simulations += 1
+            if self.on_simulated is not None:
+                self.on_simulated(len(items))
         self.seconds += time.perf_counter() - t0
 
     def components(self, key: Any, config: SimConfig, runs: Sequence[int]) -> np.ndarray:

@@ -335,6 +335,7 @@ def try_candidate(
     seed: int = 0,
     popsize: int = 4,
     maxiter: int = 6,
+    on_fold: Callable[[], None] | None = None,
 ) -> CandidateResult:
     """Fit one candidate per fold on the training runs and score it on the held-out runs.
 
@@ -346,6 +347,7 @@ def try_candidate(
     folds : held-out run indices per fold.
     base_losses : per-run losses of the calibrated base model (the comparison).
     seed, popsize, maxiter : differential-evolution settings (per fold).
+    on_fold : called after each fold's fit (progress).
     """
     space = candidate_space(candidate, calibration)
     n = evaluator.n_runs
@@ -385,6 +387,8 @@ def try_candidate(
         comps = evaluator.components(key, config, tuple(test.tolist()))
         held_comps[test] = comps
         held_losses[test] = run_losses(comps, evaluator.weights)
+        if on_fold is not None:
+            on_fold()
     # the reported fit: the fold solution that scores best on all runs
     all_errors = []
     for x in fits:
@@ -536,6 +540,7 @@ def run_search(
     popsize: int = 4,
     maxiter: int = 6,
     log: Callable[[str], None] | None = None,
+    on_fold: Callable[[], None] | None = None,
 ) -> tuple[list[CandidateResult], CandidateResult]:
     """Try every candidate; returns the results and the base model's own cross-validation.
 
@@ -555,6 +560,7 @@ def run_search(
         seed=seed,
         popsize=popsize,
         maxiter=maxiter,
+        on_fold=on_fold,
     )
     if log is not None:
         log(
@@ -573,6 +579,7 @@ def run_search(
             seed=seed,
             popsize=popsize,
             maxiter=maxiter,
+            on_fold=on_fold,
         )
         if log is not None:
             log(

@@ -1,0 +1,143 @@
+"""Wall time of ``playmap diagnose`` on a 48-run session (issue: under 10 minutes on 2 cores).
+
+Writes a session of 48 runs (6 forces x 8 accelerations, cello D, beta 0.0899, 0.1 m/s,
+0.6 s at 44.1 kHz) made with the project's simulator and sensor model (friction unlike the
+defaults, a hidden effect, noise, low-pass, hum, DC; nothing in the folder names the effect),
+then times the whole ``playmap diagnose SESSION --report ... --workers 2`` command (start-up,
+cluster, every stage, report and figures). Prints one JSON line: wall time, the report's own
+stage timings, the verdict, and the run simulations it took.
+
+    .venv/bin/python benchmarks/diagnose.py [--effect torsion] [--workers 2] [--runs 48]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: The hidden "instrument": friction unlike the model defaults (0.8, 0.3, 0.2 m/s).
+FRICTION = {"mu_s": 1.0, "mu_d": 0.4, "v0_m_s": 0.12}
+#: Each hidden effect as ``--set`` style (section path, value) pairs.
+EFFECTS: dict[str, dict[str, Any]] = {
+    "none": {},
+    "torsion": {"torsion": {"enabled": True}},
+    "thermal": {"thermal": {"enabled": True}},
+    "contact_growth": {"contact_growth": {"enabled": True, "growth": 0.3}},
+    "bow_hair_compliance": {"bow_hair_compliance": {"enabled": True, "stiffness_n_m": 1.5e4}},
+}
+FORCES_N = (0.3, 0.4, 0.55, 0.7, 0.9, 1.1)
+ACCELS_M_S2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6)
+
+
+def write_session(root: Path, effect: str, runs: int, duration_s: float, seed: int) -> Path:
+    """The benchmark's session folder (the first ``runs`` of the force x acceleration grid)."""
+    from playmap.config import SimConfig, build
+    from playmap.sensor import SensorModel, apply_sensor
+    from playmap.simulate import simulate
+    from playmap.testing import write_session as write
+
+    data = SimConfig().to_dict()
+    data["simulation"]["sample_rate_hz"] = 44100.0
+    data["friction"].update(FRICTION)
+    for name, values in EFFECTS[effect].items():
+        data["effects"][name].update(values)
+    truth = build(SimConfig, data)
+    sensor = SensorModel(cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01)
+    rng = np.random.default_rng(seed)
+    gestures = [(f, a) for f in FORCES_N for a in ACCELS_M_S2][:runs]
+    records = []
+    for i, (force, accel) in enumerate(gestures):
+        gesture = dataclasses.replace(
+            truth.gesture,
+            force_n=force,
+            accel_m_s2=accel,
+            bow_speed_m_s=0.1,
+            beta=0.0899,
+            duration_s=duration_s,
+        )
+        run = simulate(dataclasses.replace(truth, gesture=gesture))
+        x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor, rng)
+        records.append(
+            {
+                "run_id": f"take{i:02d}",
+                "force_n": force,
+                "beta": 0.0899,
+                "bow_speed_m_s": 0.1,
+                "accel_m_s2": accel,
+                "samples": x,
+                "format": "wavf32",
+            }
+        )
+    return write(root, records, name="session", sample_rate_hz=rate, duration_s=duration_s)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--effect", default="torsion", choices=sorted(EFFECTS))
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--runs", type=int, default=48)
+    parser.add_argument("--duration-s", type=float, default=0.6)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    if not 1 <= args.runs <= len(FORCES_N) * len(ACCELS_M_S2):
+        parser.error(f"--runs: must be 1 to {len(FORCES_N) * len(ACCELS_M_S2)}")
+    with tempfile.TemporaryDirectory(prefix="bench-diagnose-") as tmp:
+        root = Path(tmp)
+        folder = write_session(root, args.effect, args.runs, args.duration_s, args.seed)
+        report = root / "out" / "report.json"
+        cmd = [
+            sys.executable,
+            "-m",
+            "playmap",
+            "diagnose",
+            str(folder),
+            "--report",
+            str(report),
+            "--workers",
+            str(args.workers),
+            "--quiet",
+        ]
+        load = os.getloadavg()[0]
+        start = time.perf_counter()
+        proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
+        wall = time.perf_counter() - start
+        if proc.returncode != 0:
+            raise SystemExit(f"playmap diagnose failed ({proc.returncode}): {proc.stderr}")
+        data = json.loads(report.read_text())
+    print(
+        json.dumps(
+            {
+                "benchmark": "diagnose",
+                "runs": args.runs,
+                "duration_s": args.duration_s,
+                "sample_rate_hz": 44100.0,
+                "workers": args.workers,
+                "hidden_effect": args.effect,
+                "best_effect": data["best_effect"],
+                "error_before": round(data["error_before"], 4),
+                "error_after": round(data["error_after"], 4),
+                "wall_s": round(wall, 1),
+                "stage_s": data.get("timings_s"),
+                "target_s": 600.0,
+                "target_met": wall < 600.0,
+                "load_before": round(load, 2),
+                "machine": platform.processor() or platform.machine(),
+                "cpus": os.cpu_count(),
+            }
+        )
+    )
+
+
+if __name__ == "__main__":
+    main()
