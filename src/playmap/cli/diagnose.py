@@ -63,7 +63,7 @@ def diagnose_command(
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of folds, optimiser, perturbations, bootstrap.")
     ] = 0,
-    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress lines or bars.")] = False,
+    quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
 ) -> None:
     """Which missing physical effect explains a recorded session? Calibrate, search, report.
 
