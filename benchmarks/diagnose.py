@@ -8,6 +8,7 @@ cluster, every stage, report and figures). Prints one JSON line: wall time, the 
 stage timings, the verdict, and the run simulations it took.
 
     .venv/bin/python benchmarks/diagnose.py [--effect torsion] [--workers 2] [--runs 48]
+        [--keep DIR]
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import dataclasses
 import json
 import os
 import platform
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -89,6 +91,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=48)
     parser.add_argument("--duration-s", type=float, default=0.6)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--keep", type=Path, help="copy the session and report to this folder")
     args = parser.parse_args()
     if not 1 <= args.runs <= len(FORCES_N) * len(ACCELS_M_S2):
         parser.error(f"--runs: must be 1 to {len(FORCES_N) * len(ACCELS_M_S2)}")
@@ -115,6 +118,8 @@ def main() -> None:
         if proc.returncode != 0:
             raise SystemExit(f"playmap diagnose failed ({proc.returncode}): {proc.stderr}")
         data = json.loads(report.read_text())
+        if args.keep is not None:
+            shutil.copytree(root, args.keep, dirs_exist_ok=True)
     print(
         json.dumps(
             {

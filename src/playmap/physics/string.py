@@ -9,6 +9,7 @@ frequency, so each reflection is passive and the loop cannot gain energy.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from typing import NamedTuple
@@ -40,10 +41,14 @@ def onepole_phase_delay(a: float, omega: float) -> float:
     return math.atan2(a * math.sin(omega), 1.0 - a * math.cos(omega)) / omega
 
 
+@functools.lru_cache(maxsize=1024)
 def design_loss_filter(
     loss_f0_np: float, loss_ref_np: float, f0_hz: float, f_ref_hz: float, fs_hz: float, key: str
 ) -> OnePole:
-    """One-pole reflection filter with ``-ln|H|`` = the given losses (nepers) at f0 and f_ref."""
+    """One-pole reflection filter with ``-ln|H|`` = the given losses (nepers) at f0 and f_ref.
+
+    Cached (a root search, about half a millisecond; every cell of a sweep and every run of a
+    diagnosis asks for the same few filters)."""
     w0 = 2.0 * math.pi * f0_hz / fs_hz
     wr = 2.0 * math.pi * f_ref_hz / fs_hz
     target = loss_ref_np - loss_f0_np
