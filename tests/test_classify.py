@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -20,7 +21,13 @@ from playmap.classify import (
     classify,
     classify_stick_slip,
 )
-from playmap.classify.slips import detect_drops, drop_signal, range_max, slips_from_stuck
+from playmap.classify.slips import (
+    StuckSlips,
+    detect_drops,
+    drop_signal,
+    range_max,
+    slips_from_stuck,
+)
 from playmap.schema import VARIABLES, Regime
 
 FS_HZ = 44100.0
@@ -88,6 +95,19 @@ def stuck_from_slips(
         a = int(round(tk * FS_HZ))
         stuck[a : a + int(round(slip_length_s * FS_HZ))] = False
     return stuck
+
+
+def stuck_slips(stuck: np.ndarray, **overrides: Any) -> StuckSlips:
+    """:func:`slips_from_stuck` with the classifier's default thresholds."""
+    cfg = ClassifierConfig()
+    kw: dict[str, Any] = {
+        "min_slip_periods": cfg.min_slip_periods,
+        "min_stick_periods": cfg.min_stick_periods,
+        "min_slip_fraction": cfg.min_slip_fraction,
+        "local_window_periods": cfg.local_window_periods,
+        **overrides,
+    }
+    return slips_from_stuck(stuck, FS_HZ, F0_HZ, **kw)
 
 
 # ---- the step filter -----------------------------------------------------------------------
@@ -237,15 +257,7 @@ def test_stuck_flicker_and_partial_slips_are_not_slips() -> None:
     stuck[int(one_sample)] = True  # a one-sample stick inside the first slip: flicker
     mid = ((slips[5:-5] + 0.5 / F0_HZ) * FS_HZ).astype(int)
     stuck[mid] = False  # one-sample slips mid-period: partial slips
-    res = slips_from_stuck(
-        stuck,
-        FS_HZ,
-        F0_HZ,
-        min_slip_periods=0.005,
-        min_stick_periods=0.005,
-        min_slip_fraction=0.15,
-        local_window_periods=1.0,
-    )
+    res = stuck_slips(stuck)
     assert res.slip_s.size == slips.size
     assert classify_stick_slip(stuck, FS_HZ, F0_HZ).regime is Regime.helmholtz
 
@@ -261,15 +273,7 @@ def test_a_slip_cut_off_by_the_end_of_the_record_is_not_counted() -> None:
     res = classify_stick_slip(stuck, FS_HZ, F0_HZ, beta=BETA)
     assert res.regime is Regime.helmholtz
     assert res.pre_helmholtz_periods == pytest.approx(0.0)
-    found = slips_from_stuck(
-        stuck,
-        FS_HZ,
-        F0_HZ,
-        min_slip_periods=0.005,
-        min_stick_periods=0.005,
-        min_slip_fraction=0.15,
-        local_window_periods=1.0,
-    )
+    found = stuck_slips(stuck)
     assert found.slip_s.size == slips.size - 1
 
 
@@ -293,16 +297,8 @@ def test_fragmented_flyback_is_timed_by_the_middle_of_its_sliding() -> None:
     cut = np.round(slips * FS_HZ).astype(int) + length // 4
     for k in range(3):
         stuck[cut + k] = True
-    res = slips_from_stuck(
-        stuck,
-        FS_HZ,
-        F0_HZ,
-        min_slip_periods=0.005,
-        min_stick_periods=0.0,
-        min_slip_fraction=0.15,
-        local_window_periods=1.0,
-        slip_speed_m_s=np.where(stuck, 0.0, 1.0),
-        merge_periods=BETA,
+    res = stuck_slips(
+        stuck, min_stick_periods=0.0, slip_speed_m_s=np.where(stuck, 0.0, 1.0), merge_periods=BETA
     )
     assert res.slip_s.size == slips.size
     whole_middle = (np.round(slips * FS_HZ) + 0.5 * length) / FS_HZ
