@@ -213,14 +213,16 @@ def _steady_period(
         return period, math.nan
     a = x[x.size - length :]
     a = a - a.mean()
-    na = float(np.dot(a, a))
+    # plain ufunc sums, not BLAS dot: a threaded BLAS wakes its threads for vectors this long,
+    # which costs milliseconds on a busy machine
+    na = float(np.sum(a * a))
     lags = np.arange(lo, hi + 1)
     corr = np.empty(lags.size)
     for i, lag in enumerate(lags):
         b = x[x.size - length - lag : x.size - lag]
         b = b - b.mean()
-        den = math.sqrt(na * float(np.dot(b, b)))
-        corr[i] = float(np.dot(a, b)) / den if den > 0 else 0.0
+        den = math.sqrt(na * float(np.sum(b * b)))
+        corr[i] = float(np.sum(a * b)) / den if den > 0 else 0.0
     k = int(np.argmax(corr))
     best = float(lags[k])
     if 0 < k < lags.size - 1:
@@ -294,7 +296,7 @@ def extract_features(
         return empty
     # polarity from the data: a sawtooth has rare large drops and long small ramps
     dc = d - d.mean()
-    if float(np.dot(dc * dc, dc)) > 0.0:  # large steps are rises: the signal is inverted
+    if float(np.sum(dc * dc * dc)) > 0.0:  # large steps are rises: the signal is inverted
         x, xf, d = -x, -xf, -d
     q = -d  # positive at drops; element k belongs to sample k + w
     n_steady = int(min(cfg.steady_periods * period, q.size))
