@@ -1,35 +1,76 @@
 /*
  * msw_ref.c - playmap's base MSW per-sample loop in plain C (the reference for kernel speed).
  *
- * The same loop as playmap.kernels.msw.run_msw restricted to the base model: delay lines as
- * power-of-two rings, Lagrange-3 fractional reads, one-pole loss filters at both ends, the
- * hyperbolic friction law's closed-form largest root, the stick/slip hysteresis rule, the
- * online slip bookkeeping of early stopping, and the four recorded outputs. It takes exactly
- * the arguments of run_msw (the KernelInputs of playmap.physics.model.prepare plus the
- * zeroed buffers and outputs), in the same order, with every array passed as a pointer and
- * the sample count first. Arithmetic is written in the kernel's order, so when compiled
- * without floating-point contraction (-ffp-contract=off, no -ffast-math) it reproduces the
- * numba kernel's results bit for bit.
+ * The same loop as playmap.kernels.msw._run_base (what run_msw runs for the base model):
+ * delay lines as power-of-two rings, held interleaved in one ring whose first three
+ * positions are mirrored past its end (so a Lagrange-3 read is one index and four loads),
+ * Lagrange-3 fractional reads, one-pole loss filters at both ends, the hyperbolic friction
+ * law's largest root, the stick/slip hysteresis rule, the online slip bookkeeping of early
+ * stopping, and the four recorded outputs. The solve works with fy = f Y (the velocity the
+ * friction force adds at the bow): sticking fy = x0, slipping fy = sign (|x0| - D) by the root
+ * equation, so no division is left in the loop. Finiteness of v and f is tested on the
+ * recorded outputs once, at the end.
+ *
+ * It takes exactly the arguments of run_msw (the KernelInputs of playmap.physics.model.prepare
+ * plus the zeroed buffers and outputs), in the same order, with every array passed as a
+ * pointer and the sample count first. Arithmetic is written in the kernel's order, so when
+ * compiled without floating-point contraction (-ffp-contract=off, no -ffast-math) it
+ * reproduces the numba kernel's results bit for bit.
  *
  * Returns the number of samples simulated, MSW_NONFINITE (-1) if the state became
  * non-finite, or MSW_UNSUPPORTED (-2) for inputs outside the base model (torsion, thermal
- * friction or scaling, dispersion, contact growth, hair compliance, a non-hyperbolic law).
+ * friction or scaling, dispersion, contact growth, hair compliance, a non-hyperbolic law,
+ * no recording).
  *
  * Build: gcc -O3 -march=native -ffp-contract=off -fno-math-errno -shared -fPIC \
  *            -o libmsw_ref.so msw_ref.c -lm
  */
 #include <math.h>
 #include <stdint.h>
+#include <stdlib.h>
 
 #define MSW_NONFINITE (-1)
 #define MSW_UNSUPPORTED (-2)
 #define HYPERBOLIC 0
 
-static inline double frac_read(const double *buf, int64_t mask, int64_t t, int64_t m,
-                               const double *h)
+/* playmap.kernels.msw._es_slip / _es_stop: es[0:8] ring of the last slip times, es[8] slips
+ * seen, es[9] the pattern's slips per period m (0: none), es[10] consecutive slips fitting
+ * that pattern, es[11] time of the last slip. */
+static inline void es_slip(double *es, int64_t t, double period, double tol)
 {
-    return h[0] * buf[(t - m + 1) & mask] + h[1] * buf[(t - m) & mask]
-           + h[2] * buf[(t - m - 1) & mask] + h[3] * buf[(t - m - 2) & mask];
+    int64_t n = (int64_t)es[8];
+    es[n % 8] = (double)t;
+    n += 1;
+    es[8] = (double)n;
+    int64_t m_found = 0;
+    for (int64_t m = 1; m < 5; ++m) {
+        if (n > m && fabs((double)t - es[(n - 1 - m) % 8] - period) < tol * period) {
+            m_found = m;
+            break;
+        }
+    }
+    if (m_found > 0 && m_found == (int64_t)es[9])
+        es[10] += 1.0;
+    else
+        es[10] = m_found > 0 ? 1.0 : 0.0;
+    es[9] = (double)m_found;
+    es[11] = (double)t;
+}
+
+static inline int es_stop(const double *es, int64_t t, int64_t stop_periods, int64_t stop_other,
+                          int64_t min_stop, int64_t min_stop_h, double period)
+{
+    if ((int64_t)es[9] == 1 && es[10] >= (double)stop_periods && t >= min_stop_h)
+        return 1;
+    return t >= min_stop && (double)t - es[11] > (double)stop_other * period;
+}
+
+static int all_finite(const double *x, int64_t n)
+{
+    for (int64_t i = 0; i < n; ++i)
+        if (!isfinite(x[i]))
+            return 0;
+    return 1;
 }
 
 int64_t msw_ref(
@@ -73,137 +114,129 @@ int64_t msw_ref(
     const int64_t stop_periods = ints[12];
     const int64_t min_stop = ints[13];
     const int64_t record = ints[14];
+    const int64_t min_stop_h = ints[15];
+    const int64_t stop_other = ints[16];
     /* thermal_mode, torsion, n_allpass, contact_growth, hair_mode must be off */
     if (code != HYPERBOLIC || ints[5] != 0 || ints[6] != 0 || ints[9] != 0 || ints[10] != 0
-        || ints[11] != 0)
+        || ints[11] != 0 || record != 1)
         return MSW_UNSUPPORTED;
 
-    const double b0_b = reals[0], a1_b = reals[1];
-    const double b0_n = reals[2], a1_n = reals[3];
+    const double nb0_b = -reals[0], a1_b = reals[1];
+    const double nb0_n = -reals[2], a1_n = reals[3];
     const double period = reals[16];
     const double stop_tol = reals[17];
+    const double hb0 = h_bridge[0], hb1 = h_bridge[1], hb2 = h_bridge[2], hb3 = h_bridge[3];
+    const double hn0 = h_nut[0], hn1 = h_nut[1], hn2 = h_nut[2], hn3 = h_nut[3];
 
     const double y_trans = 0.5 / z0;
     const double y_str = y_trans + 0.0;
+    const double inv_y = 1.0 / y_str;
 
     /* hyperbolic law: mu(s) = mu_d + (mu_s - mu_d) v0 / (v0 + s) */
     const double mu_s = fparams[0], mu_d = fparams[1], v0 = fparams[2];
     const double mu_s_curve = mu_d + (mu_s - mu_d) * v0 / (v0 + 0.0);
+    const double mu_s_y = mu_s_curve * y_str; /* the sticking limit on |x0| is mu_s Y F */
+    const double v4 = 4.0 * v0;
 
-    double yb = 0.0, yn = 0.0;
-    int stuck = 1;
-    double slip_sign = 0.0;
-    int64_t stick_samples = 0;
+    /* interleaved mirrored ring: position i of line L at ring[4 i + L] (0 a, 1 n, 2 b) */
+    double *ring = malloc(sizeof(double) * (size_t)(4 * (mask + 4)));
+    if (ring == NULL)
+        return MSW_UNSUPPORTED;
+    for (int64_t i = 0; i < mask + 4; ++i) {
+        ring[4 * i] = buf_a[i & mask];
+        ring[4 * i + 1] = buf_n[i & mask];
+        ring[4 * i + 2] = buf_b[i & mask];
+    }
+    const int64_t mask4 = 4 * mask, size4 = 4 * mask + 4;
+    const int64_t off_b = 4 * (m_b + 2), off_n = 4 * (m_n + 2), off_a = 4 * n_tb;
 
-    double last_slips[8] = {0.0};
-    int64_t n_slips = 0, prev_m = 0, run_len = 0, last_slip_t = -1;
+    double rb = 0.0, wn = 0.0;
+    int64_t slip_dir = 0; /* 0 sticking, else the sign of x0 while slipping */
+    double es[12] = {0.0};
+    es[11] = -1.0;
 
+    int64_t n_done = n_total;
     for (int64_t t = 0; t < n_total; ++t) {
         const double vb = bow_speed[t];
         const double fb = bow_force[t];
+        const int64_t t4 = 4 * t;
 
-        /* 1. incoming waves */
-        const double wb = frac_read(buf_b, mask, t, m_b, h_bridge);
-        const double x_n = frac_read(buf_n, mask, t, m_n, h_nut);
-        yn = b0_n * x_n + a1_n * yn;
-        const double wn = -yn;
+        /* 1. incoming waves (the newest bridge-side tap enters x0 last) */
+        const int64_t ib = (t4 - off_b) & mask4;
+        const double xb = ring[ib + 14];
+        const double wb_r = (hb3 * ring[ib + 2] + hb2 * ring[ib + 6]) + hb1 * ring[ib + 10];
+        const double wb = wb_r + hb0 * xb;
+        const int64_t in = (t4 - off_n) & mask4;
+        const double x_n
+            = ((hn3 * ring[in + 1] + hn2 * ring[in + 5]) + hn1 * ring[in + 9]) + hn0 * ring[in + 13];
+        wn = nb0_n * x_n + a1_n * wn;
         const double vh = wb + wn;
 
         /* 2. friction solve with the hysteresis rule */
-        const double x0 = vb - vh;
-        const double f_stick = x0 / y_str;
-        const double mu_stat = mu_s_curve * 1.0;
-        const double k = y_str * fb * 1.0;
-        const double sign = x0 >= 0.0 ? 1.0 : -1.0;
+        const double x0 = ((vb - wn) - wb_r) - hb0 * xb;
         const double ax = fabs(x0);
-        int go_slip;
-        if (stuck || sign != slip_sign)
-            go_slip = fabs(f_stick) > mu_stat * fb;
-        else
-            go_slip = 1;
-        double f = f_stick;
-        if (go_slip) {
-            double d = -1.0;
-            if (ax > 0.0) { /* largest root of D + k mu(D) = ax: a quadratic */
-                const double b = v0 + k * mu_d - ax;
-                const double c = v0 * (k * mu_s - ax);
-                const double disc = b * b - 4.0 * c;
-                if (disc >= 0.0) {
-                    const double root = 0.5 * (-b + sqrt(disc));
-                    d = root > 0.0 ? root : -1.0;
-                }
+        const int64_t direction = x0 >= 0.0 ? 1 : -1;
+        int go_slip = 1;
+        if (direction != slip_dir)
+            go_slip = ax > mu_s_y * fb;
+        double fy = x0;
+        int slipping = 0;
+        if (go_slip) { /* largest root D = s/2 - b/2 of D + k mu(D) = ax */
+            const double kk = y_str * fb;
+            const double b = (v0 + kk * mu_d) - ax;
+            const double s = sqrt(b * b - v4 * (kk * mu_s - ax)); /* NaN: no root */
+            if (s > b) {
+                /* sign (ax - D), |.| in [0, the static level] (exactly 0 without bow force) */
+                const double m0 = (ax + 0.5 * b) - 0.5 * s;
+                const double m = m0 > 0.0 ? m0 : 0.0;
+                const double lim = kk * mu_s;
+                slipping = 1;
+                fy = copysign(lim < m ? lim : m, x0);
             }
-            double mu_now = 0.0;
-            if (d > 0.0)
-                mu_now = (mu_d + (mu_s - mu_d) * v0 / (v0 + d)) * 1.0;
-            if (d > 0.0) {
-                if (stuck) { /* stick -> slip: early-stop bookkeeping */
-                    last_slips[n_slips % 8] = (double)t;
-                    n_slips += 1;
-                    if (stop_periods > 0) {
-                        int64_t m_found = 0;
-                        for (int64_t m = 1; m < 5; ++m) {
-                            if (n_slips > m) {
-                                const double gap = (double)t - last_slips[(n_slips - 1 - m) % 8];
-                                if (fabs(gap - period) < stop_tol * period) {
-                                    m_found = m;
-                                    break;
-                                }
-                            }
-                        }
-                        if (m_found > 0 && m_found == prev_m)
-                            run_len += 1;
-                        else
-                            run_len = m_found > 0 ? 1 : 0;
-                        prev_m = m_found;
-                    }
-                    last_slip_t = t;
-                }
-                stuck = 0;
-                slip_sign = sign;
-                f = sign * fb * mu_now;
-            } else {
-                stuck = 1;
-                f = f_stick;
-            }
-        } else {
-            stuck = 1;
         }
-        if (stuck)
-            stick_samples += 1;
-        else
-            stick_samples = 0;
-        const double v = vh + y_str * f;
+        if (slipping) {
+            if (slip_dir == 0 && stop_periods > 0) /* stick -> slip transition */
+                es_slip(es, t, period, stop_tol);
+            slip_dir = direction;
+        } else {
+            slip_dir = 0;
+        }
+        const double f = fy * inv_y;
+        const double v = vh + fy;
 
         /* 3. outgoing waves; bridge reflection */
-        const double ft = f * y_trans;
-        buf_a[t & mask] = wn + ft;
-        buf_n[t & mask] = wb + ft;
-        const double a = buf_a[(t - n_tb) & mask];
-        yb = b0_b * a + a1_b * yb;
-        const double refl = -yb;
-        buf_b[t & mask] = refl;
-
-        if (!isfinite(v) || !isfinite(f))
-            return MSW_NONFINITE;
+        const int64_t iw = t4 & mask4;
+        const double un = wb + fy;
+        ring[iw] = wn + fy;
+        ring[iw + 1] = un;
+        const double a = ring[(t4 - off_a) & mask4];
+        rb = nb0_b * a + a1_b * rb;
+        ring[iw + 2] = rb;
+        if (iw < 12) { /* the first three positions are mirrored past the end */
+            ring[iw + size4 + 1] = un;
+            ring[iw + size4 + 2] = rb;
+        }
 
         /* 4. outputs */
-        if (record == 1) {
-            out_bridge[t] = z0 * (a - refl);
-            out_v[t] = v;
-            out_f[t] = f;
-            out_stuck[t] = stuck ? 1 : 0;
-        }
+        out_bridge[t] = z0 * (a - rb);
+        out_v[t] = v;
+        out_f[t] = f;
+        out_stuck[t] = slip_dir == 0 ? 1 : 0;
 
-        /* early stop: a steady periodic pattern held for stop_periods periods */
-        if (stop_periods > 0 && t >= min_stop) {
-            if (run_len >= stop_periods * (prev_m > 1 ? prev_m : 1) && prev_m > 0)
-                return t + 1;
-            if ((double)(t - last_slip_t) > (double)stop_periods * period
-                && (last_slip_t >= 0 || t > 2 * min_stop))
-                return t + 1;
+        /* early stop: a settled pattern (see playmap.kernels.msw._es_stop) */
+        if (stop_periods > 0
+            && es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period)) {
+            n_done = t + 1;
+            break;
         }
     }
-    (void)stick_samples;
-    return n_total;
+    for (int64_t i = 0; i <= mask; ++i) {
+        buf_a[i] = ring[4 * i];
+        buf_n[i] = ring[4 * i + 1];
+        buf_b[i] = ring[4 * i + 2];
+    }
+    free(ring);
+    if (!all_finite(out_v, n_done) || !all_finite(out_f, n_done))
+        return MSW_NONFINITE;
+    return n_done;
 }

@@ -3,8 +3,8 @@
 ``msw_ref`` takes exactly the arguments of :func:`playmap.kernels.msw.run_msw` (the
 :class:`~playmap.physics.model.KernelInputs` of ``prepare`` plus zeroed buffers and outputs),
 so :meth:`RefKernel.run` mirrors :func:`playmap.simulate.run_kernel` and the two can be compared
-sample for sample and timed on the same workload. Base model only (hyperbolic law, no effects);
-other inputs return :data:`STATUS_UNSUPPORTED`.
+sample for sample and timed on the same workload. Base model only (hyperbolic law, no effects,
+recording on); other inputs return :data:`STATUS_UNSUPPORTED`.
 
     from msw_ref import build, RefKernel        # benchmarks/reference_c on sys.path
     kernel = RefKernel(build())                 # None from build() if there is no compiler

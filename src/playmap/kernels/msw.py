@@ -1,21 +1,29 @@
 """The McIntyre-Schumacher-Woodhouse travelling-wave loop, jit-compiled.
 
 numba ``nopython``, ``cache=True``, ``nogil=True``: arrays and scalars in, preallocated output
-and work arrays filled, an integer status out; no allocation, Python objects or I/O inside.
-The wrapper (:mod:`playmap.simulate`) validates, allocates and checks the status.
+and work arrays filled, an integer status out; no Python objects or I/O inside, no allocation
+in the loops (the specialised loops allocate their ring once, before the loop). The wrapper
+(:mod:`playmap.simulate`) validates, allocates and checks the status.
 
 Per sample ``t``:
 
 1. incoming velocity waves at the bow: ``w_b`` from the bridge side (fractional delay),
    ``w_n`` from the nut side (fractional delay, loss filter, optional dispersion allpasses),
    torsional ``w_tb``, ``w_tn`` when torsion is on; ``v_h`` is their sum;
-2. the friction solve with the stick/slip hysteresis rule (:mod:`.friction_solve`);
+2. the friction solve with the stick/slip hysteresis rule, in terms of ``fy = f Y`` (the
+   velocity the friction force adds at the bow): sticking ``fy = x0 = v_c - v_h``, slipping
+   ``fy = sign(x0) (|x0| - D)`` with ``D`` the largest root of ``D + Y F mu(D) = |x0|``
+   (:mod:`.friction_solve`; for the hyperbolic law spelled out here), so no division is left
+   in the loop;
 3. outgoing waves ``u = w + f Y_i``; the bridge-side wave reaches the bridge after an integer
    delay, is reflected by ``-H_b`` and travels back (fractional delay);
 4. outputs: bridge force ``Z0 (a - r)`` (``a`` arriving, ``r`` reflected velocity wave),
    contact velocity, friction force, stick state, temperature, hair deflection.
 
 Buffers are rings of power-of-two length; sample ``t - j`` of a line lives at ``(t - j) & mask``.
+The specialised loops copy them into one interleaved ring with its first positions mirrored
+past the end (:func:`_ring_in`) and back at the end. docs/design/kernel.md, "Kernel speed",
+gives the reasons for the loops' form.
 """
 
 from __future__ import annotations
@@ -23,13 +31,14 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
 
 from playmap.kernels.friction_solve import (
     HYPERBOLIC,
     THERMAL,
     curve_mu,
-    hyperbolic_root,
     slip_root,
 )
 
@@ -44,23 +53,170 @@ def _u(i: int) -> np.uint64:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _older(buf: np.ndarray, mask: int, t: int, m: int, h1: float, h2: float, h3: float) -> float:
+    """The three older taps (``m .. m+2`` samples back) of a Lagrange-3 read, oldest first."""
+    return (h3 * buf[_u((t - m - 2) & mask)] + h2 * buf[_u((t - m - 1) & mask)]) + h1 * buf[
+        _u((t - m) & mask)
+    ]
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _frac(
     buf: np.ndarray, mask: int, t: int, m: int, h0: float, h1: float, h2: float, h3: float
 ) -> float:
     """Lagrange-3 read of ``x[t - delay]`` with taps at ``m-1 .. m+2`` samples back (the taps
-    are passed as scalars, hoisted out of the loop: the buffers could alias an array)."""
-    return (
-        h0 * buf[_u((t - m + 1) & mask)]
-        + h1 * buf[_u((t - m) & mask)]
-        + h2 * buf[_u((t - m - 1) & mask)]
-        + h3 * buf[_u((t - m - 2) & mask)]
-    )
+    are passed as scalars, hoisted out of the loop: the buffers could alias an array). The
+    newest sample is added last: in a feedback loop it is the one the sum waits for."""
+    return _older(buf, mask, t, m, h1, h2, h3) + h0 * buf[_u((t - m + 1) & mask)]
+
+
+# ---- exp for the thermal friction level, inline (a libm call would spill every register) ---
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """``a * b + c`` rounded once (``llvm.fma``)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        f64 = ir.DoubleType()
+        fn = builder.module.declare_intrinsic(
+            "llvm.fma", [f64], ir.FunctionType(f64, [f64, f64, f64])
+        )
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@intrinsic
+def _pow2(typingctx, m):
+    """``2.0 ** m`` for an int64 ``m`` in ``-1022 .. 1023`` (the exponent bits, bitcast)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        i64 = ir.IntType(64)
+        bits = builder.shl(builder.add(args[0], ir.Constant(i64, 1023)), ir.Constant(i64, 52))
+        return builder.bitcast(bits, ir.DoubleType())
+
+    return sig, codegen
+
+
+_EXP_TABLE = np.array([2.0 ** (j / 64) for j in range(64)])  # 2^(j/64), correctly rounded
+_EXP_INV = 92.33248261689366  # 64 / ln 2
+_EXP_HI = 0.010830424696223417  # ln 2 / 64 to 36 bits: k * _EXP_HI is exact
+_EXP_LO = 2.572804622327669e-14  # the rest of ln 2 / 64
+_EXP_SHIFT = 6755399441055744.0  # 1.5 * 2**52: adding and subtracting it rounds to an integer
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _exp(x: float) -> float:
+    """``exp(x)`` within about 1 ulp for ``-700 <= x < 709.77``, inline: ``x = (64 m + j)
+    ln2 / 64 + r`` with ``|r| <= ln2 / 128``, ``exp(x) = 2^m 2^(j/64) exp(r)``, ``exp(r) - 1``
+    by its Taylor series to ``r^6`` (truncation below 1e-19). Below -700 it returns
+    ``exp(-700)``, above 709.77 ``inf``: for the friction level, ``1 + exp(x)`` is then 1,
+    and the logistic term 0 (or below the smallest normal), as with libm's exp."""
+    kf = _fma(x, _EXP_INV, _EXP_SHIFT) - _EXP_SHIFT  # nearest integer to x 64 / ln 2
+    r = _fma(-kf, _EXP_HI, x)
+    r = _fma(-kf, _EXP_LO, r)
+    k = min(max(int(kf), -64 * 1010), 64 * 1023)  # exponents in range (|x| large: see below)
+    r2 = r * r
+    p_lo = _fma(r, 1.0 / 6.0, 0.5)
+    p_hi = _fma(r2, 1.0 / 720.0, _fma(r, 1.0 / 120.0, 1.0 / 24.0))
+    t = _EXP_TABLE[k & 63] * _pow2(k >> 6)
+    y = _fma(t, _fma(r2, _fma(r2, p_hi, p_lo), r), t)
+    if x < -700.0:
+        y = 9.85967654375977e-305  # exp(-700)
+    return math.inf if x >= 709.77 else y
+
+
+# ---- the specialised loops' ring: the lines interleaved, the first positions mirrored --------
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _ring_in(ring: np.ndarray, nl: int, line: int, buf: np.ndarray, mask: int) -> None:
+    """Copy the caller's ring ``buf`` (length ``mask + 1``) into slot ``line`` of the
+    interleaved ring (``nl`` slots per position), positions ``0 .. mask + 3``: the three past
+    the end mirror the first three, so a Lagrange read never wraps."""
+    for i in range(mask + 4):
+        ring[i * nl + line] = buf[i & mask]
+
+
+EXPONENT = np.uint64(0x7FF0000000000000)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _all_finite(x: np.ndarray, n: int) -> bool:
+    """Whether ``x[:n]`` is all finite: an exponent field of all ones is inf or NaN (a
+    branch-free min over the bit patterns, which LLVM vectorises)."""
+    bits = x.view(np.uint64)
+    low = EXPONENT
+    for i in range(n):
+        low = min(low, ~bits[i] & EXPONENT)
+    return low != 0
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _ring_out(ring: np.ndarray, nl: int, line: int, buf: np.ndarray, mask: int) -> None:
+    """Copy slot ``line`` of the interleaved ring back into the caller's ring ``buf``."""
+    for i in range(mask + 1):
+        buf[i] = ring[i * nl + line]
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _checked(out_v: np.ndarray, out_f: np.ndarray, result: int) -> int:
+    """``result`` (the samples simulated), or ``STATUS_NONFINITE`` if any recorded ``v`` or
+    ``f`` is not finite: the specialised loops test the recorded outputs once, at the end,
+    instead of every sample."""
+    if not (_all_finite(out_v, result) and _all_finite(out_f, result)):
+        return STATUS_NONFINITE
+    return result
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _ring_back(
+    ring: np.ndarray,
+    buf_a: np.ndarray,
+    buf_n: np.ndarray,
+    buf_b: np.ndarray,
+    mask: int,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    result: int,
+) -> int:
+    """The base loop's exit: its ring (slots 0 a, 1 n, 2 b of 4) back into the caller's
+    buffers, and ``result`` checked (:func:`_checked`)."""
+    _ring_out(ring, 4, 0, buf_a, mask)
+    _ring_out(ring, 4, 1, buf_n, mask)
+    _ring_out(ring, 4, 2, buf_b, mask)
+    return _checked(out_v, out_f, result)
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tt_back(
+    ring: np.ndarray,
+    buf_a: np.ndarray,
+    buf_n: np.ndarray,
+    buf_b: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    mask: int,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    result: int,
+) -> int:
+    """:func:`_run_tt`'s exit: its ring (slots 0 a, 1 n, 2 b, 3 tb, 4 tn of 8) back into the
+    caller's buffers, and ``result`` checked (:func:`_checked`)."""
+    _ring_out(ring, 8, 0, buf_a, mask)
+    _ring_out(ring, 8, 1, buf_n, mask)
+    _ring_out(ring, 8, 2, buf_b, mask)
+    _ring_out(ring, 8, 3, buf_tb, mask)
+    _ring_out(ring, 8, 4, buf_tn, mask)
+    return _checked(out_v, out_f, result)
 
 
 # ---- early stopping: online slip bookkeeping shared by the loops ----------------------------
 # es[0:8] ring of the last slip times; es[8] slips seen; es[9] the pattern's slips per period m
 # (0: none); es[10] consecutive slips fitting that pattern; es[11] time of the last slip.
 ES_SIZE = 12
+#: A friction level computed while sticking, less this relative margin, bounds the later
+#: sticking samples' levels from below (rounding in exp and the logistic is far smaller).
+LEVEL_MARGIN = 1.0 - 1e-9
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -168,14 +324,14 @@ def _run_full(
     stop_other = ints[16]
     record = ints[14]
 
-    b0_b = reals[0]
+    nb0_b = -reals[0]
     a1_b = reals[1]
-    b0_n = reals[2]
+    nb0_n = -reals[2]
     a1_n = reals[3]
     zt = reals[4]
-    b0_tb = reals[5]
+    nb0_tb = -reals[5]
     a1_tb = reals[6]
-    b0_tn = reals[7]
+    nb0_tn = -reals[7]
     a1_tn = reals[8]
     a_ap = reals[9]
     growth = reals[10]
@@ -189,24 +345,33 @@ def _run_full(
 
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
-    htb0, htb1, htb2, htb3 = h_tb[0], h_tb[1], h_tb[2], h_tb[3]
+    # the bridge-side torsional line's loss filter folded into its taps (see _run_tt)
+    gtb0, gtb1, gtb2, gtb3 = nb0_tb * h_tb[0], nb0_tb * h_tb[1], nb0_tb * h_tb[2], nb0_tb * h_tb[3]
     htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
 
     y_trans = 0.5 / z0
     y_tors = 0.5 / zt if torsion == 1 else 0.0
     y_str = y_trans + y_tors
+    y_eff = y_str + 1.0 / hair_r if hair_mode == 1 else y_str
+    # the solve gives fy = f y_eff (the velocity the force adds); these turn it into the rest
+    inv_y = 1.0 / y_eff
+    c_s = y_str / y_eff
+    c_t = y_trans / y_eff
+    c_tt = y_tors / y_eff
 
-    # filter and state
-    yb = 0.0
-    yn = 0.0
-    ytb = 0.0
-    ytn = 0.0
-    stuck = True
-    slip_sign = 0.0
+    # filter and state (wave states are the negated loss-filter outputs)
+    rb = 0.0
+    wn = 0.0
+    wtb = 0.0
+    wtn = 0.0
+    slip_dir = 0  # 0 sticking, else the sign of x0 while slipping
     stick_samples = 0
     hair_x = 0.0
     hair_xd = 0.0
     hair_decay = math.exp(-hair_k * dt / hair_r) if hair_mode == 1 else 0.0
+    hair_kr = hair_k / hair_r if hair_mode == 1 else 0.0
+    inv_hair_k = 1.0 / hair_k if hair_mode == 1 else 0.0
+    inv_hair_m = 1.0 / hair_m if hair_mode == 2 else 0.0
     ambient = tparams[4] if thermal_mode > 0 else 0.0
     # mu(T) = mu_hot + dmu / (1 + exp((T - t_soft) / width)), with the loop-invariant parts
     # hoisted (the temperature -> friction -> heat chain is the thermal loop's critical path)
@@ -220,10 +385,18 @@ def _run_full(
             1.0 + math.exp((ambient - tparams[2]) / tparams[3])
         )
     inv_mu_amb = 1.0 / mu_amb
+    s_hot = t_mu_hot * inv_mu_amb
+    s_dmu = t_dmu * inv_mu_amb
     n_modes = heat_decay.shape[0]
     heat0 = heat_state[0] if n_modes >= 1 else 0.0
     decay0 = heat_decay[0] if n_modes >= 1 else 0.0
     gain0 = heat_gain[0] if n_modes >= 1 else 0.0
+    # lumped: the exponent z = (T - t_soft) / width is a state of its own (the thermal
+    # feedback loop, heat -> z -> mu -> slip -> heat, then skips the temperature)
+    z0c = (ambient - t_soft) * t_inv_width
+    z_heat = ((ambient + heat0) - t_soft) * t_inv_width
+    zc = z0c * (1.0 - decay0)
+    gw = gain0 * t_inv_width
 
     # online slip bookkeeping for early stopping
     es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
@@ -232,29 +405,36 @@ def _run_full(
     mu_s_curve = 0.0
     if code != THERMAL:
         mu_s_curve, _ = curve_mu(code, fparams, 0.0)
+    hyp_s = fparams[0] if code == HYPERBOLIC else 0.0
+    hyp_d = fparams[1] if code == HYPERBOLIC else 0.0
+    hyp_v = fparams[2] if code == HYPERBOLIC else 0.0
+    hyp_v4 = 4.0 * hyp_v
+    hyp_sv4 = hyp_s * hyp_v4
+    hyp_smax = hyp_s * (s_hot + s_dmu) if thermal_mode == 2 else hyp_s
 
     for t in range(n_total):
         ut = _u(t)
         vb = bow_speed[ut]
         fb = bow_force[ut]
 
-        # 1. incoming waves
-        wb = _frac(buf_b, mask, t, m_b, hb0, hb1, hb2, hb3)
+        # 1. incoming waves (the newest tap of the shortest loop is subtracted last)
+        xb = buf_b[_u((t - m_b + 1) & mask)]
+        wb_r = _older(buf_b, mask, t, m_b, hb1, hb2, hb3)
+        wb = wb_r + hb0 * xb
         x_n = _frac(buf_n, mask, t, m_n, hn0, hn1, hn2, hn3)
         for i in range(n_ap):  # dispersion: first-order allpasses (a + z^-1)/(1 + a z^-1)
             y_ap = a_ap * x_n + ap_state[i]
             ap_state[i] = x_n - a_ap * y_ap
             x_n = y_ap
-        yn = b0_n * x_n + a1_n * yn
-        wn = -yn
+        wn = nb0_n * x_n + a1_n * wn
         vh = wb + wn
-        wtb = 0.0
-        wtn = 0.0
+        xtb = 0.0
+        wtb_r = 0.0
         if torsion == 1:
-            ytb = b0_tb * _frac(buf_tb, mask, t, m_tb, htb0, htb1, htb2, htb3) + a1_tb * ytb
-            ytn = b0_tn * _frac(buf_tn, mask, t, m_tn, htn0, htn1, htn2, htn3) + a1_tn * ytn
-            wtb = -ytb
-            wtn = -ytn
+            xtb = buf_tb[_u((t - m_tb + 1) & mask)]
+            wtb_r = _older(buf_tb, mask, t, m_tb, gtb1, gtb2, gtb3) + a1_tb * wtb
+            wtb = wtb_r + gtb0 * xtb
+            wtn = nb0_tn * _frac(buf_tn, mask, t, m_tn, htn0, htn1, htn2, htn3) + a1_tn * wtn
             vh += wtb + wtn
 
         # contact temperature and the friction levels it sets
@@ -267,79 +447,109 @@ def _run_full(
             else:
                 for i in range(n_modes):
                     temp += heat_state[i]
-            mu_thermal = t_mu_hot + t_dmu / (1.0 + math.exp((temp - t_soft) * t_inv_width))
-            if thermal_mode == 2:
-                scale = mu_thermal * inv_mu_amb
+            u = 1.0 / (1.0 + _exp(z_heat if n_modes == 1 else (temp - t_soft) * t_inv_width))
+            if thermal_mode == 1:
+                mu_thermal = t_mu_hot + t_dmu * u
+            else:
+                scale = s_hot + s_dmu * u  # mu(T) / mu(ambient)
 
         # 2. friction solve (hair compliance changes the contact velocity and admittance)
         vc = vb
-        y_eff = y_str
         if hair_mode == 1:
-            vc = vb - hair_k * hair_x / hair_r
-            y_eff = y_str + 1.0 / hair_r
+            vc = vb - hair_kr * hair_x
         elif hair_mode == 2:
             vc = vb + hair_xd
-        x0 = vc - vh
-        f_stick = x0 / y_eff
+        if torsion == 1:
+            x0 = ((((vc - wn) - wtn) - wb) - wtb_r) - gtb0 * xtb
+        else:
+            x0 = ((vc - wn) - wb_r) - hb0 * xb
         if code == THERMAL:
             mu_stat = mu_thermal
         else:
             mu_stat = mu_s_curve * scale
         if growth_on == 1:
             mu_stat *= 1.0 + growth * math.log(1.0 + stick_samples / growth_tau)
-        k = y_eff * fb * scale
 
-        sign = 1.0 if x0 >= 0.0 else -1.0
         ax = abs(x0)
-        go_slip = False
-        if stuck:
-            go_slip = abs(f_stick) > mu_stat * fb
-        elif sign != slip_sign:
-            # the slip velocity would cross the contact velocity: stick if the limit allows
-            go_slip = abs(f_stick) > mu_stat * fb
-        else:
-            go_slip = True
+        direction = 1 if x0 >= 0.0 else -1
+        go_slip = True
+        if direction != slip_dir:
+            # sticking (slip_dir 0), or the slip velocity would cross the contact velocity:
+            # stick if the limit allows (|f_stick| = |x0| / y_eff against mu_s F)
+            go_slip = ax > (mu_stat * y_eff) * fb
         q_heat = 0.0
-        f = f_stick
+        q_za = 0.0  # the exponent's heat input is q_za q_zb
+        q_zb = 0.0
+        fy = x0  # f y_eff: sticking, the force cancels the velocity difference
+        slipping = False
         if go_slip:
+            kk = y_eff * fb
+            k = kk * scale
             if code == THERMAL:
-                d = ax - y_eff * fb * mu_thermal
-                d = d if d > 0.0 else -1.0
-                mu_now = mu_thermal
-            else:
-                d = (
-                    hyperbolic_root(fparams, k, ax)
-                    if code == HYPERBOLIC
-                    else slip_root(code, fparams, k, ax)
-                )
-                mu_now = 0.0
+                km = kk * mu_thermal
+                d = ax - km
                 if d > 0.0:
+                    slipping = True
+                    fy = math.copysign(km, x0)
+                    q_heat = mu_thermal * d
+                    q_za = gw
+                    q_zb = q_heat
+            elif code == HYPERBOLIC:
+                # largest root D = s/2 - b/2 of D + k mu(D) = ax (hyperbolic_root, spelled
+                # out; a NaN s means no root); f y_eff = sign (ax - D) as k mu(D) = ax - D
+                if thermal_mode == 2:
+                    # k = kk (s_hot + s_dmu / e1), spread out: one division, off the solve
+                    ks = kk * s_hot
+                    kd = kk * s_dmu
+                    b = _fma(kd * hyp_d, u, (hyp_v - ax) + ks * hyp_d)
+                    disc = _fma(b, b, -_fma(kd * hyp_sv4, u, hyp_v4 * (ks * hyp_s - ax)))
+                else:
+                    b = (hyp_v + k * hyp_d) - ax
+                    disc = b * b - hyp_v4 * (k * hyp_s - ax)
+                s = math.sqrt(disc)
+                if s > b:
+                    slipping = True
+                    hb = 0.5 * b
+                    hs = 0.5 * s
+                    # k mu(D) = ax - D in [0, the static level] (exactly 0 without bow force)
+                    m = min(max((ax + hb) - hs, 0.0), kk * hyp_smax)
+                    fy = math.copysign(m, x0)
+                    if thermal_mode == 2 and fb > 0.0:
+                        ikk = 1.0 / kk
+                        md = m * (hs - hb)  # (ax - D) D
+                        q_heat = md * ikk  # mu(D) scale D = (ax - D) D / kk
+                        q_za = gw * ikk
+                        q_zb = md
+            else:
+                d = slip_root(code, fparams, k, ax)
+                if d > 0.0:
+                    slipping = True
                     mu_now, _ = curve_mu(code, fparams, d)
                     mu_now *= scale
-            if d > 0.0:
-                if stuck and stop_periods > 0:  # stick -> slip transition
-                    _es_slip(es, t, period, stop_tol)
-                stuck = False
-                slip_sign = sign
-                q_heat = mu_now * d
-                f = sign * fb * mu_now
-            else:
-                stuck = True
-                f = f_stick
+                    fy = ((1.0 if x0 >= 0.0 else -1.0) * fb * mu_now) * y_eff
+                    q_heat = mu_now * d
+                    q_za = gw
+                    q_zb = q_heat
+        if slipping:
+            if slip_dir == 0 and stop_periods > 0:  # stick -> slip transition
+                _es_slip(es, t, period, stop_tol)
+            slip_dir = direction
         else:
-            stuck = True
+            slip_dir = 0
+        stuck = slip_dir == 0
         if stuck:
             stick_samples += 1
         else:
             stick_samples = 0
-        v = vh + y_str * f
+        f = fy * inv_y
+        v = vh + fy * c_s
 
         # hair state update
         if hair_mode == 1:
-            fk = f / hair_k
+            fk = f * inv_hair_k
             hair_x = -fk + (hair_x + fk) * hair_decay
         elif hair_mode == 2:
-            hair_xd += dt * (-f - hair_k * hair_x - hair_r * hair_xd) / hair_m
+            hair_xd += dt * (-f - hair_k * hair_x - hair_r * hair_xd) * inv_hair_m
             hair_x += dt * hair_xd
 
         # heat input: |f dv| / F (the heat capacity scales with F)
@@ -347,31 +557,29 @@ def _run_full(
             q = q_heat  # |f dv| / F: mu d while slipping, 0 while sticking
             if n_modes == 1:  # lumped: the state stays in a register
                 heat0 = heat0 * decay0 + gain0 * q
+                z_heat = _fma(q_za, q_zb, z_heat * decay0 + zc)
             else:
                 for i in range(n_modes):
                     heat_state[i] = heat_state[i] * heat_decay[i] + heat_gain[i] * q
 
         # 3. outgoing waves
-        ft = f * y_trans
-        ub = wn + ft
-        un = wb + ft
-        buf_a[_u(t & mask)] = ub
-        buf_n[_u(t & mask)] = un
+        ft = fy * c_t
+        buf_a[_u(t & mask)] = wn + ft
+        buf_n[_u(t & mask)] = wb + ft
         if torsion == 1:
-            ftt = f * y_tors
+            ftt = fy * c_tt
             buf_tb[_u(t & mask)] = wtn + ftt
             buf_tn[_u(t & mask)] = wtb + ftt
         a = buf_a[_u((t - n_tb) & mask)]
-        yb = b0_b * a + a1_b * yb
-        refl = -yb
-        buf_b[_u(t & mask)] = refl
+        rb = nb0_b * a + a1_b * rb
+        buf_b[_u(t & mask)] = rb
 
         if not math.isfinite(v) or not math.isfinite(f):
             return STATUS_NONFINITE
 
         # 4. outputs
         if record == 1:
-            out_bridge[ut] = z0 * (a - refl)
+            out_bridge[ut] = z0 * (a - rb)
             out_v[ut] = v
             out_f[ut] = f
             out_stuck[ut] = 1 if stuck else 0
@@ -386,6 +594,332 @@ def _run_full(
         ):
             return t + 1
     return n_total
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _tt_loop(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+    torsion_on: bool,
+) -> int:
+    """:func:`_run_full` for torsion and thermal friction (law or effect) with the hyperbolic
+    or the thermal law: no hair, no contact growth, no dispersion, recording on; the same
+    arithmetic in the same order (identical results) with those branches and their state out
+    of the loop, and the lines in an interleaved mirrored ring (:func:`_ring_in`; slots 0 a,
+    1 n, 2 b, 3 tb, 4 tn of 8).
+
+    With torsion on, the bridge-side torsional line is the shortest feedback loop (one sample
+    near the bridge: the force at ``t`` comes back at ``t + 1``). Its loss filter is folded
+    into the reader's taps, ``w_tb = sum g_i x_i + a1 w_tb`` with ``g_i = -b0 h_i``, and the
+    newest tap enters ``x0`` last, so that loop's latency is a store, a load, a multiply, a
+    subtraction and the solve.
+
+    The friction level ``mu(T)`` (an ``exp``) is only evaluated where the sticking test
+    needs it: while sticking, the lumped heat only decays, so the level can only rise, and a
+    lower bound of the limit (the global ``mu_hot``, or the last level computed while
+    sticking, less a 1e-9 margin for rounding) decides most sticking samples alone. The
+    samples so decided are exactly those the full loop decides as sticking.
+    """
+    n_total = bow_speed.shape[0]
+    mask = ints[0]
+    n_tb = ints[1]
+    m_b = ints[2]
+    m_n = ints[3]
+    code = ints[4]
+    thermal_mode = ints[5]
+    m_tb = ints[7]
+    m_tn = ints[8]
+    stop_periods = ints[12]
+    es_on = stop_periods > 0
+    min_stop = ints[13]
+    min_stop_h = ints[15]
+    stop_other = ints[16]
+
+    nb0_b = -reals[0]
+    a1_b = reals[1]
+    nb0_n = -reals[2]
+    a1_n = reals[3]
+    zt = reals[4]
+    nb0_tb = -reals[5]
+    a1_tb = reals[6]
+    nb0_tn = -reals[7]
+    a1_tn = reals[8]
+    period = reals[16]
+    stop_tol = reals[17]
+
+    hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
+    hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
+    gtb0, gtb1, gtb2, gtb3 = nb0_tb * h_tb[0], nb0_tb * h_tb[1], nb0_tb * h_tb[2], nb0_tb * h_tb[3]
+    htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
+
+    y_trans = 0.5 / z0
+    y_tors = 0.5 / zt if torsion_on else 0.0
+    y_str = y_trans + y_tors
+    inv_y = 1.0 / y_str
+    c_t = y_trans / y_str
+    c_tt = y_tors / y_str
+
+    # filter and state (wave states are the negated loss-filter outputs)
+    rb = 0.0
+    wn = 0.0
+    wtb = 0.0
+    wtn = 0.0
+    slip_dir = 0
+    ambient = tparams[4] if thermal_mode > 0 else 0.0
+    t_mu_hot = tparams[1] if thermal_mode > 0 else 0.0
+    t_dmu = tparams[0] - tparams[1] if thermal_mode > 0 else 0.0
+    t_soft = tparams[2] if thermal_mode > 0 else 0.0
+    t_inv_width = 1.0 / tparams[3] if thermal_mode > 0 else 0.0
+    mu_amb = 1.0
+    if thermal_mode == 2:
+        mu_amb = tparams[1] + (tparams[0] - tparams[1]) / (
+            1.0 + math.exp((ambient - tparams[2]) / tparams[3])
+        )
+    inv_mu_amb = 1.0 / mu_amb
+    s_hot = t_mu_hot * inv_mu_amb
+    s_dmu = t_dmu * inv_mu_amb
+    n_modes = heat_decay.shape[0]
+    heat0 = heat_state[0] if n_modes >= 1 else 0.0
+    decay0 = heat_decay[0] if n_modes >= 1 else 0.0
+    gain0 = heat_gain[0] if n_modes >= 1 else 0.0
+    # lumped: the exponent z = (T - t_soft) / width is a state of its own (the thermal
+    # feedback loop, heat -> z -> mu -> slip -> heat, then skips the temperature)
+    z0c = (ambient - t_soft) * t_inv_width
+    z_heat = ((ambient + heat0) - t_soft) * t_inv_width
+    zc = z0c * (1.0 - decay0)
+    gw = gain0 * t_inv_width
+
+    es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
+    es[11] = -1.0
+
+    mu_s_curve = 0.0
+    if code != THERMAL:
+        mu_s_curve, _ = curve_mu(code, fparams, 0.0)
+    hyp_s = fparams[0] if code == HYPERBOLIC else 0.0
+    hyp_d = fparams[1] if code == HYPERBOLIC else 0.0
+    hyp_v = fparams[2] if code == HYPERBOLIC else 0.0
+    hyp_v4 = 4.0 * hyp_v
+    hyp_sv4 = hyp_s * hyp_v4
+    hyp_smax = hyp_s * (s_hot + s_dmu) if thermal_mode == 2 else hyp_s
+
+    # lower bound of the friction level (mu(T) for the thermal law, mu(T) / mu(ambient) for
+    # thermal scaling, 1 without) and of the sticking limit's factor c_lb (limit = c_lb F)
+    c_mu = 1.0 if code == THERMAL else mu_s_curve
+    lb_glob = 1.0
+    if thermal_mode == 1:
+        lb_glob = t_mu_hot if t_dmu >= 0.0 else -math.inf
+    elif thermal_mode == 2:
+        lb_glob = s_hot if s_dmu >= 0.0 else -math.inf
+    adaptive = (  # with the lumped heat decaying while sticking
+        thermal_mode > 0
+        and n_modes == 1
+        and t_dmu >= 0.0
+        and t_inv_width > 0.0
+        and 0.0 <= decay0 <= 1.0
+        and gain0 >= 0.0
+    )
+    c_lb = (c_mu * lb_glob) * y_str
+
+    ring = np.empty((mask + 4) * 8)
+    _ring_in(ring, 8, 0, buf_a, mask)
+    _ring_in(ring, 8, 1, buf_n, mask)
+    _ring_in(ring, 8, 2, buf_b, mask)
+    _ring_in(ring, 8, 3, buf_tb, mask)
+    _ring_in(ring, 8, 4, buf_tn, mask)
+    mask8 = mask * 8
+    size8 = mask8 + 8
+    off_b = 8 * (m_b + 2)
+    off_n = 8 * (m_n + 2)
+    off_tb = 8 * (m_tb + 2)
+    off_tn = 8 * (m_tn + 2)
+    off_a = 8 * n_tb
+
+    for t in range(n_total):
+        ut = _u(t)
+        vb = bow_speed[ut]
+        fb = bow_force[ut]
+        t8 = 8 * t
+
+        # 1. incoming waves (the newest tap of the shortest loop is subtracted last)
+        ib = (t8 - off_b) & mask8
+        xb = ring[_u(ib + 26)]
+        wb_r = (hb3 * ring[_u(ib + 2)] + hb2 * ring[_u(ib + 10)]) + hb1 * ring[_u(ib + 18)]
+        wb = wb_r + hb0 * xb
+        i_n = (t8 - off_n) & mask8
+        x_n = (
+            (hn3 * ring[_u(i_n + 1)] + hn2 * ring[_u(i_n + 9)]) + hn1 * ring[_u(i_n + 17)]
+        ) + hn0 * ring[_u(i_n + 25)]
+        wn = nb0_n * x_n + a1_n * wn
+        vh = wb + wn
+        if torsion_on:
+            itb = (t8 - off_tb) & mask8
+            xtb = ring[_u(itb + 27)]
+            wtb_r = (
+                (gtb3 * ring[_u(itb + 3)] + gtb2 * ring[_u(itb + 11)]) + gtb1 * ring[_u(itb + 19)]
+            ) + a1_tb * wtb
+            wtb = wtb_r + gtb0 * xtb
+            itn = (t8 - off_tn) & mask8
+            x_tn = (
+                (htn3 * ring[_u(itn + 4)] + htn2 * ring[_u(itn + 12)]) + htn1 * ring[_u(itn + 20)]
+            ) + htn0 * ring[_u(itn + 28)]
+            wtn = nb0_tn * x_tn + a1_tn * wtn
+            vh += wtb + wtn
+            x0 = ((((vb - wn) - wtn) - wb) - wtb_r) - gtb0 * xtb
+        else:
+            x0 = ((vb - wn) - wb_r) - hb0 * xb
+
+        # contact temperature
+        temp = ambient
+        if thermal_mode > 0:
+            if n_modes == 1:
+                temp += heat0
+            else:
+                for i in range(n_modes):
+                    temp += heat_state[i]
+
+        # 2. friction solve
+        ax = abs(x0)
+        direction = 1 if x0 >= 0.0 else -1
+        q_heat = 0.0
+        q_za = 0.0  # the exponent's heat input is q_za q_zb
+        q_zb = 0.0
+        fy = x0
+        slipping = False
+        if slip_dir != 0 or ax > c_lb * fb:  # else sticking whatever mu(T) is
+            scale = 1.0
+            mu_thermal = 0.0
+            if thermal_mode > 0:
+                u = 1.0 / (1.0 + _exp(z_heat if n_modes == 1 else (temp - t_soft) * t_inv_width))
+                if thermal_mode == 1:
+                    mu_thermal = t_mu_hot + t_dmu * u
+                    level = mu_thermal
+                else:
+                    scale = s_hot + s_dmu * u
+                    level = scale
+                if adaptive and slip_dir == 0 and z_heat >= z0c:
+                    c_lb = (c_mu * max(lb_glob, level * LEVEL_MARGIN)) * y_str
+            if code == THERMAL:
+                mu_stat = mu_thermal
+            else:
+                mu_stat = mu_s_curve * scale
+            go_slip = True
+            if direction != slip_dir:
+                go_slip = ax > (mu_stat * y_str) * fb
+            if go_slip:
+                kk = y_str * fb
+                k = kk * scale
+                if code == THERMAL:
+                    km = kk * mu_thermal
+                    d = ax - km
+                    if d > 0.0:
+                        slipping = True
+                        fy = math.copysign(km, x0)
+                        q_heat = mu_thermal * d
+                        q_za = gw
+                        q_zb = q_heat
+                else:
+                    if thermal_mode == 2:
+                        # k = kk (s_hot + s_dmu / e1), spread out: one division, off the solve
+                        ks = kk * s_hot
+                        kd = kk * s_dmu
+                        b = _fma(kd * hyp_d, u, (hyp_v - ax) + ks * hyp_d)
+                        disc = _fma(b, b, -_fma(kd * hyp_sv4, u, hyp_v4 * (ks * hyp_s - ax)))
+                    else:
+                        b = (hyp_v + k * hyp_d) - ax
+                        disc = b * b - hyp_v4 * (k * hyp_s - ax)
+                    s = math.sqrt(disc)
+                    if s > b:
+                        slipping = True
+                        hb = 0.5 * b
+                        hs = 0.5 * s
+                        # k mu(D) = ax - D in [0, the static level] (exactly 0 without bow force)
+                        m = min(max((ax + hb) - hs, 0.0), kk * hyp_smax)
+                        fy = math.copysign(m, x0)
+                        if thermal_mode == 2 and fb > 0.0:
+                            ikk = 1.0 / kk
+                            md = m * (hs - hb)  # (ax - D) D
+                            q_heat = md * ikk  # mu(D) scale D = (ax - D) D / kk
+                            q_za = gw * ikk
+                            q_zb = md
+        if slipping:
+            if es_on and slip_dir == 0:  # stick -> slip transition
+                _es_slip(es, t, period, stop_tol)
+            slip_dir = direction
+        else:
+            slip_dir = 0
+        f = fy * inv_y
+        v = vh + fy
+
+        # heat input: |f dv| / F (the heat capacity scales with F)
+        if thermal_mode > 0 and fb > 0.0:
+            q = q_heat
+            if n_modes == 1:  # lumped: the state stays in a register
+                heat0 = heat0 * decay0 + gain0 * q
+                z_heat = _fma(q_za, q_zb, z_heat * decay0 + zc)
+            else:
+                for i in range(n_modes):
+                    heat_state[i] = heat_state[i] * heat_decay[i] + heat_gain[i] * q
+            if q > 0.0:  # heating: the level may fall below the last one computed
+                c_lb = (c_mu * lb_glob) * y_str
+
+        # 3. outgoing waves
+        ft = fy * c_t
+        iw = t8 & mask8
+        un = wb + ft
+        ring[_u(iw)] = wn + ft
+        ring[_u(iw + 1)] = un
+        if torsion_on:
+            ftt = fy * c_tt
+            utb = wtn + ftt
+            utn = wtb + ftt
+            ring[_u(iw + 3)] = utb
+            ring[_u(iw + 4)] = utn
+        a = ring[_u((t8 - off_a) & mask8)]
+        rb = nb0_b * a + a1_b * rb
+        ring[_u(iw + 2)] = rb
+        if iw < 24:  # the first three positions are mirrored past the end
+            ring[_u(iw + size8 + 1)] = un
+            ring[_u(iw + size8 + 2)] = rb
+            if torsion_on:
+                ring[_u(iw + size8 + 3)] = utb
+                ring[_u(iw + size8 + 4)] = utn
+
+        # 4. outputs
+        out_bridge[ut] = z0 * (a - rb)
+        out_v[ut] = v
+        out_f[ut] = f
+        out_stuck[ut] = 1 if slip_dir == 0 else 0
+        if thermal_mode > 0:
+            out_temp[ut] = temp
+
+        # early stop: a steady periodic pattern held for stop_periods periods after settling
+        if es_on and _es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period):
+            return _tt_back(ring, buf_a, buf_n, buf_b, buf_tb, buf_tn, mask, out_v, out_f, t + 1)
+    return _tt_back(ring, buf_a, buf_n, buf_b, buf_tb, buf_tn, mask, out_v, out_f, n_total)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -417,206 +951,199 @@ def _run_tt(
     out_temp: np.ndarray,
     out_hair: np.ndarray,
 ) -> int:
-    """:func:`_run_full` for torsion and thermal friction (law or effect) only: no hair, no
-    contact growth, no dispersion; the same arithmetic in the same order (identical results)
-    with those branches and their state out of the loop."""
+    """:func:`_tt_loop`, compiled with torsion and without."""
+    if ints[6] == 1:
+        return _tt_loop(
+            bow_speed,
+            bow_force,
+            z0,
+            ints,
+            reals,
+            h_bridge,
+            h_nut,
+            h_tb,
+            h_tn,
+            fparams,
+            tparams,
+            heat_decay,
+            heat_gain,
+            buf_a,
+            buf_b,
+            buf_n,
+            buf_tb,
+            buf_tn,
+            heat_state,
+            ap_state,
+            out_bridge,
+            out_v,
+            out_f,
+            out_stuck,
+            out_temp,
+            out_hair,
+            True,
+        )
+    return _tt_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
+        False,
+    )
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _base_loop(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    fparams: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    es_on: bool,
+) -> int:
+    """The base model's loop (the hyperbolic law, no effect, recording on): :func:`_run_full`
+    with every effect branch removed, the same arithmetic in the same order (so bit-identical
+    results: the factors that are exactly 1 there are left out here), and no loop-invariant
+    flag tests left in the loop (``es_on``, early stopping, is a compile-time constant of the
+    two copies :func:`_run_base` inlines).
+
+    The three lines live interleaved in one mirrored ring (:func:`_ring_in`), so each
+    Lagrange read is one index computation and four loads at fixed offsets; the finiteness
+    of ``v`` and ``f`` is tested on the recorded outputs at the end (:func:`_checked`)."""
     n_total = bow_speed.shape[0]
     mask = ints[0]
     n_tb = ints[1]
     m_b = ints[2]
     m_n = ints[3]
-    code = ints[4]
-    thermal_mode = ints[5]
-    torsion = ints[6]
-    m_tb = ints[7]
-    m_tn = ints[8]
     stop_periods = ints[12]
     min_stop = ints[13]
     min_stop_h = ints[15]
     stop_other = ints[16]
-    record = ints[14]
-
-    b0_b = reals[0]
+    nb0_b = -reals[0]
     a1_b = reals[1]
-    b0_n = reals[2]
+    nb0_n = -reals[2]
     a1_n = reals[3]
-    zt = reals[4]
-    b0_tb = reals[5]
-    a1_tb = reals[6]
-    b0_tn = reals[7]
-    a1_tn = reals[8]
     period = reals[16]
     stop_tol = reals[17]
-
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
-    htb0, htb1, htb2, htb3 = h_tb[0], h_tb[1], h_tb[2], h_tb[3]
-    htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
 
     y_trans = 0.5 / z0
-    y_tors = 0.5 / zt if torsion == 1 else 0.0
-    y_str = y_trans + y_tors
-
-    # filter and state
-    yb = 0.0
-    yn = 0.0
-    ytb = 0.0
-    ytn = 0.0
-    stuck = True
-    slip_sign = 0.0
-    ambient = tparams[4] if thermal_mode > 0 else 0.0
-    # mu(T) = mu_hot + dmu / (1 + exp((T - t_soft) / width)), with the loop-invariant parts
-    # hoisted (the temperature -> friction -> heat chain is the thermal loop's critical path)
-    t_mu_hot = tparams[1] if thermal_mode > 0 else 0.0
-    t_dmu = tparams[0] - tparams[1] if thermal_mode > 0 else 0.0
-    t_soft = tparams[2] if thermal_mode > 0 else 0.0
-    t_inv_width = 1.0 / tparams[3] if thermal_mode > 0 else 0.0
-    mu_amb = 1.0
-    if thermal_mode == 2:
-        mu_amb = tparams[1] + (tparams[0] - tparams[1]) / (
-            1.0 + math.exp((ambient - tparams[2]) / tparams[3])
-        )
-    inv_mu_amb = 1.0 / mu_amb
-    n_modes = heat_decay.shape[0]
-    heat0 = heat_state[0] if n_modes >= 1 else 0.0
-    decay0 = heat_decay[0] if n_modes >= 1 else 0.0
-    gain0 = heat_gain[0] if n_modes >= 1 else 0.0
-
-    # online slip bookkeeping for early stopping
+    y_str = y_trans + 0.0
+    inv_y = 1.0 / y_str
+    rb = 0.0
+    wn = 0.0
+    slip_dir = 0  # 0 sticking, else the sign of x0 while slipping
     es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
     es[11] = -1.0
+    mu_s_curve, _ = curve_mu(HYPERBOLIC, fparams, 0.0)
+    mu_s_y = mu_s_curve * y_str  # the sticking limit on |x0| is mu_s y F
+    hyp_s = fparams[0]
+    hyp_d = fparams[1]
+    hyp_v = fparams[2]
+    hyp_v4 = 4.0 * hyp_v
 
-    mu_s_curve = 0.0
-    if code != THERMAL:
-        mu_s_curve, _ = curve_mu(code, fparams, 0.0)
+    # interleaved mirrored ring: position i of line L at ring[i * 4 + L] (L: 0 a, 1 n, 2 b)
+    ring = np.empty((mask + 4) * 4)
+    _ring_in(ring, 4, 0, buf_a, mask)
+    _ring_in(ring, 4, 1, buf_n, mask)
+    _ring_in(ring, 4, 2, buf_b, mask)
+    mask4 = mask * 4
+    size4 = mask4 + 4
+    off_b = 4 * (m_b + 2)
+    off_n = 4 * (m_n + 2)
+    off_a = 4 * n_tb
 
     for t in range(n_total):
-        ut = _u(t)
-        vb = bow_speed[ut]
-        fb = bow_force[ut]
-
-        # 1. incoming waves
-        wb = _frac(buf_b, mask, t, m_b, hb0, hb1, hb2, hb3)
-        x_n = _frac(buf_n, mask, t, m_n, hn0, hn1, hn2, hn3)
-        yn = b0_n * x_n + a1_n * yn
-        wn = -yn
+        vb = bow_speed[_u(t)]
+        fb = bow_force[_u(t)]
+        t4 = 4 * t
+        ib = (t4 - off_b) & mask4
+        xb = ring[_u(ib + 14)]
+        wb_r = (hb3 * ring[_u(ib + 2)] + hb2 * ring[_u(ib + 6)]) + hb1 * ring[_u(ib + 10)]
+        wb = wb_r + hb0 * xb
+        i_n = (t4 - off_n) & mask4
+        x_n = (
+            (hn3 * ring[_u(i_n + 1)] + hn2 * ring[_u(i_n + 5)]) + hn1 * ring[_u(i_n + 9)]
+        ) + hn0 * ring[_u(i_n + 13)]
+        wn = nb0_n * x_n + a1_n * wn
         vh = wb + wn
-        wtb = 0.0
-        wtn = 0.0
-        if torsion == 1:
-            ytb = b0_tb * _frac(buf_tb, mask, t, m_tb, htb0, htb1, htb2, htb3) + a1_tb * ytb
-            ytn = b0_tn * _frac(buf_tn, mask, t, m_tn, htn0, htn1, htn2, htn3) + a1_tn * ytn
-            wtb = -ytb
-            wtn = -ytn
-            vh += wtb + wtn
 
-        # contact temperature and the friction levels it sets
-        temp = ambient
-        scale = 1.0
-        mu_thermal = 0.0
-        if thermal_mode > 0:
-            if n_modes == 1:
-                temp += heat0
-            else:
-                for i in range(n_modes):
-                    temp += heat_state[i]
-            mu_thermal = t_mu_hot + t_dmu / (1.0 + math.exp((temp - t_soft) * t_inv_width))
-            if thermal_mode == 2:
-                scale = mu_thermal * inv_mu_amb
-
-        # 2. friction solve
-        y_eff = y_str
-        x0 = vb - vh
-        f_stick = x0 / y_eff
-        if code == THERMAL:
-            mu_stat = mu_thermal
-        else:
-            mu_stat = mu_s_curve * scale
-        k = y_eff * fb * scale
-
-        sign = 1.0 if x0 >= 0.0 else -1.0
+        x0 = ((vb - wn) - wb_r) - hb0 * xb
         ax = abs(x0)
-        go_slip = False
-        if stuck:
-            go_slip = abs(f_stick) > mu_stat * fb
-        elif sign != slip_sign:
-            # the slip velocity would cross the contact velocity: stick if the limit allows
-            go_slip = abs(f_stick) > mu_stat * fb
-        else:
-            go_slip = True
-        q_heat = 0.0
-        f = f_stick
+        direction = 1 if x0 >= 0.0 else -1
+        # sticking (slip_dir 0) or about to cross the contact velocity: stick if it can
+        go_slip = True
+        if direction != slip_dir:
+            go_slip = ax > mu_s_y * fb
+        fy = x0
+        slipping = False
         if go_slip:
-            if code == THERMAL:
-                d = ax - y_eff * fb * mu_thermal
-                d = d if d > 0.0 else -1.0
-                mu_now = mu_thermal
-            else:
-                d = (
-                    hyperbolic_root(fparams, k, ax)
-                    if code == HYPERBOLIC
-                    else slip_root(code, fparams, k, ax)
-                )
-                mu_now = 0.0
-                if d > 0.0:
-                    mu_now, _ = curve_mu(code, fparams, d)
-                    mu_now *= scale
-            if d > 0.0:
-                if stuck and stop_periods > 0:  # stick -> slip transition
-                    _es_slip(es, t, period, stop_tol)
-                stuck = False
-                slip_sign = sign
-                q_heat = mu_now * d
-                f = sign * fb * mu_now
-            else:
-                stuck = True
-                f = f_stick
+            kk = y_str * fb
+            b = (hyp_v + kk * hyp_d) - ax
+            s = math.sqrt(b * b - hyp_v4 * (kk * hyp_s - ax))  # NaN: no root
+            if s > b:
+                slipping = True
+                # sign (ax - D), |.| in [0, the static level] (exactly 0 without bow force)
+                fy = math.copysign(min(max((ax + 0.5 * b) - 0.5 * s, 0.0), kk * hyp_s), x0)
+        if slipping:
+            if es_on and slip_dir == 0:  # stick -> slip transition
+                _es_slip(es, t, period, stop_tol)
+            slip_dir = direction
         else:
-            stuck = True
-        v = vh + y_str * f
+            slip_dir = 0
+        f = fy * inv_y
+        v = vh + fy
 
-        # heat input: |f dv| / F (the heat capacity scales with F)
-        if thermal_mode > 0 and fb > 0.0:
-            q = q_heat  # |f dv| / F: mu d while slipping, 0 while sticking
-            if n_modes == 1:  # lumped: the state stays in a register
-                heat0 = heat0 * decay0 + gain0 * q
-            else:
-                for i in range(n_modes):
-                    heat_state[i] = heat_state[i] * heat_decay[i] + heat_gain[i] * q
-
-        # 3. outgoing waves
-        ft = f * y_trans
-        ub = wn + ft
-        un = wb + ft
-        buf_a[_u(t & mask)] = ub
-        buf_n[_u(t & mask)] = un
-        if torsion == 1:
-            ftt = f * y_tors
-            buf_tb[_u(t & mask)] = wtn + ftt
-            buf_tn[_u(t & mask)] = wtb + ftt
-        a = buf_a[_u((t - n_tb) & mask)]
-        yb = b0_b * a + a1_b * yb
-        refl = -yb
-        buf_b[_u(t & mask)] = refl
-
-        if not math.isfinite(v) or not math.isfinite(f):
-            return STATUS_NONFINITE
-
-        # 4. outputs
-        if record == 1:
-            out_bridge[ut] = z0 * (a - refl)
-            out_v[ut] = v
-            out_f[ut] = f
-            out_stuck[ut] = 1 if stuck else 0
-            if thermal_mode > 0:
-                out_temp[ut] = temp
-
-        # early stop: a steady periodic pattern held for stop_periods periods after settling
-        if stop_periods > 0 and _es_stop(
-            es, t, stop_periods, stop_other, min_stop, min_stop_h, period
-        ):
-            return t + 1
-    return n_total
+        iw = t4 & mask4
+        un = wb + fy
+        ring[_u(iw)] = wn + fy
+        ring[_u(iw + 1)] = un
+        a = ring[_u((t4 - off_a) & mask4)]
+        rb = nb0_b * a + a1_b * rb
+        ring[_u(iw + 2)] = rb
+        if iw < 12:  # the first three positions are mirrored past the end
+            ring[_u(iw + size4 + 1)] = un
+            ring[_u(iw + size4 + 2)] = rb
+        ut = _u(t)
+        out_bridge[ut] = z0 * (a - rb)
+        out_v[ut] = v
+        out_f[ut] = f
+        out_stuck[ut] = 1 if slip_dir == 0 else 0
+        if es_on and _es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period):
+            return _ring_back(ring, buf_a, buf_n, buf_b, mask, out_v, out_f, t + 1)
+    return _ring_back(ring, buf_a, buf_n, buf_b, mask, out_v, out_f, n_total)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -637,98 +1164,44 @@ def _run_base(
     out_f: np.ndarray,
     out_stuck: np.ndarray,
 ) -> int:
-    """The base model's loop (a curve law, no effect): :func:`_run_full` with every effect
-    branch removed, the same arithmetic in the same order (so bit-identical results), and no
-    loop-invariant flag tests left in the loop."""
-    n_total = bow_speed.shape[0]
-    mask = ints[0]
-    n_tb = ints[1]
-    m_b = ints[2]
-    m_n = ints[3]
-    code = ints[4]
-    stop_periods = ints[12]
-    min_stop = ints[13]
-    min_stop_h = ints[15]
-    stop_other = ints[16]
-    record = ints[14]
-    b0_b = reals[0]
-    a1_b = reals[1]
-    b0_n = reals[2]
-    a1_n = reals[3]
-    period = reals[16]
-    stop_tol = reals[17]
-    hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
-    hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
-
-    y_trans = 0.5 / z0
-    y_str = y_trans + 0.0
-    yb = 0.0
-    yn = 0.0
-    stuck = True
-    slip_sign = 0.0
-    es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
-    es[11] = -1.0
-    mu_s_curve, _ = curve_mu(code, fparams, 0.0)
-
-    for t in range(n_total):
-        vb = bow_speed[_u(t)]
-        fb = bow_force[_u(t)]
-        wb = _frac(buf_b, mask, t, m_b, hb0, hb1, hb2, hb3)
-        x_n = _frac(buf_n, mask, t, m_n, hn0, hn1, hn2, hn3)
-        yn = b0_n * x_n + a1_n * yn
-        wn = -yn
-        vh = wb + wn
-
-        x0 = vb - vh
-        f_stick = x0 / y_str
-        k = y_str * fb
-        sign = 1.0 if x0 >= 0.0 else -1.0
-        ax = abs(x0)
-        if stuck or sign != slip_sign:
-            go_slip = abs(f_stick) > mu_s_curve * fb
-        else:
-            go_slip = True
-        f = f_stick
-        if go_slip:
-            d = (
-                hyperbolic_root(fparams, k, ax)
-                if code == HYPERBOLIC
-                else slip_root(code, fparams, k, ax)
-            )
-            if d > 0.0:
-                if stuck and stop_periods > 0:  # stick -> slip transition
-                    _es_slip(es, t, period, stop_tol)
-                mu_now, _ = curve_mu(code, fparams, d)
-                stuck = False
-                slip_sign = sign
-                f = sign * fb * mu_now
-            else:
-                stuck = True
-        else:
-            stuck = True
-        v = vh + y_str * f
-
-        ft = f * y_trans
-        buf_a[_u(t & mask)] = wn + ft
-        buf_n[_u(t & mask)] = wb + ft
-        a = buf_a[_u((t - n_tb) & mask)]
-        yb = b0_b * a + a1_b * yb
-        refl = -yb
-        buf_b[_u(t & mask)] = refl
-
-        if not math.isfinite(v) or not math.isfinite(f):
-            return STATUS_NONFINITE
-        if record == 1:
-            ut = _u(t)
-            out_bridge[ut] = z0 * (a - refl)
-            out_v[ut] = v
-            out_f[ut] = f
-            out_stuck[ut] = 1 if stuck else 0
-        if stop_periods > 0 and _es_stop(
-            es, t, stop_periods, stop_other, min_stop, min_stop_h, period
-        ):
-            return t + 1
-    return n_total
+    """:func:`_base_loop`, compiled once with early stopping and once without."""
+    if ints[12] > 0:
+        return _base_loop(
+            bow_speed,
+            bow_force,
+            z0,
+            ints,
+            reals,
+            h_bridge,
+            h_nut,
+            fparams,
+            buf_a,
+            buf_b,
+            buf_n,
+            out_bridge,
+            out_v,
+            out_f,
+            out_stuck,
+            True,
+        )
+    return _base_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        fparams,
+        buf_a,
+        buf_b,
+        buf_n,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        False,
+    )
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -772,13 +1245,45 @@ def run_msw(
     Buffers are zeroed by the caller (string at rest). Returns the number of samples simulated,
     or ``STATUS_NONFINITE`` if the state became non-finite.
 
-    Three loops, one per family, with identical arithmetic: the base model (a curve law, no
-    effect) runs :func:`_run_base`; torsion and/or thermal friction without hair, growth or
-    dispersion :func:`_run_tt`; anything else :func:`_run_full`. Flags that are off leave no
-    branches (or live state) in the specialised loops.
+    Three loops, one per family, with identical arithmetic: the base model (the hyperbolic
+    law, no effect) runs :func:`_run_base`; torsion and/or thermal friction with the
+    hyperbolic or the thermal law, without hair, growth or dispersion, :func:`_run_tt`;
+    anything else (other curve laws, recording off) :func:`_run_full`. Flags that are off
+    leave no branches (or live state) in the specialised loops. A non-finite state returns
+    ``STATUS_NONFINITE`` from every loop (the specialised ones find it in the recorded ``v``
+    and ``f`` at the end, the general one at the sample).
     """
+    if ints[14] != 1:  # not recording: the specialised loops test the recorded outputs
+        return _run_full(
+            bow_speed,
+            bow_force,
+            z0,
+            ints,
+            reals,
+            h_bridge,
+            h_nut,
+            h_tb,
+            h_tn,
+            fparams,
+            tparams,
+            heat_decay,
+            heat_gain,
+            buf_a,
+            buf_b,
+            buf_n,
+            buf_tb,
+            buf_tn,
+            heat_state,
+            ap_state,
+            out_bridge,
+            out_v,
+            out_f,
+            out_stuck,
+            out_temp,
+            out_hair,
+        )
     if (
-        ints[4] != THERMAL
+        ints[4] == HYPERBOLIC
         and ints[5] == 0
         and ints[6] == 0
         and ints[9] == 0
@@ -801,7 +1306,12 @@ def run_msw(
             out_f,
             out_stuck,
         )
-    if ints[9] == 0 and ints[10] == 0 and ints[11] == 0:
+    if (
+        ints[9] == 0
+        and ints[10] == 0
+        and ints[11] == 0
+        and (ints[4] == HYPERBOLIC or ints[4] == THERMAL)
+    ):
         return _run_tt(
             bow_speed,
             bow_force,
