@@ -10,7 +10,9 @@ prepared beforehand by ``physics.model.prepare``, whose own time is reported apa
 the most a compiled kernel on one core can do without early stopping. Target:
 ``sweep_vs_c < 1`` at SIDE = 200 (40,000 cells).
 
-``scaling``: the same map at about 4000 cells (``--cells``), with ``--workers 1`` and then 2;
+``scaling``: the same map at about 4000 cells (``--cells``; ``--native``: at the config's own
+2 s and 88.2 kHz, where the fixed start-up of about 3 s weighs less), with ``--workers 1`` and
+then 2;
 target speed-up >= 1.8.
 
 ``overhead``: the scheduling cost per task (docs/scaling.md). ``--tasks`` no-op tasks, each
@@ -22,7 +24,7 @@ processes, with 2 and with 32 tasks in flight per worker. Reported: ms of wall t
 which share that process) and the pickled size of a task.
 
     python benchmarks/sweep.py [map] [--side 200] [--workers 2] [--c-stride 1]
-    python benchmarks/sweep.py scaling [--cells 4000]
+    python benchmarks/sweep.py scaling [--cells 4000] [--native]
     python benchmarks/sweep.py overhead [--tasks 2000] [--batch-cells 300]
 
 ``--c-stride K`` times the C loop on every K-th cell only and scales its time to all cells
@@ -56,9 +58,11 @@ CONFIG = ROOT / "configs" / "schelleng-cello-d.toml"
 COMMON = ("simulation.sample_rate_hz=44100", "gesture.duration_s=0.5")
 
 
-def grid_overrides(force_num: int, beta_num: int) -> list[str]:
-    """``--set`` strings of a ``force_num`` x ``beta_num`` map of the config's axes."""
-    return [*COMMON, f"grid.force.num={force_num}", f"grid.beta.num={beta_num}"]
+def grid_overrides(force_num: int, beta_num: int, native: bool = False) -> list[str]:
+    """``--set`` strings of a ``force_num`` x ``beta_num`` map of the config's axes (at the
+    issue's 0.5 s and 44.1 kHz, or with ``native`` at the config's own duration and rate)."""
+    common = [] if native else list(COMMON)
+    return [*common, f"grid.force.num={force_num}", f"grid.beta.num={beta_num}"]
 
 
 def playmap_cli() -> list[str]:
@@ -171,10 +175,11 @@ def cmd_map(args: argparse.Namespace) -> dict[str, Any]:
 def cmd_scaling(args: argparse.Namespace) -> dict[str, Any]:
     force_num = max(1, round(math.sqrt(args.cells * 4 / 3)))
     beta_num = max(1, round(args.cells / force_num))
-    overrides = grid_overrides(force_num, beta_num)
+    overrides = grid_overrides(force_num, beta_num, native=args.native)
     result: dict[str, Any] = {
         "benchmark": "scaling",
         "cells": force_num * beta_num,
+        "cell_settings": "config's own (2 s, 88.2 kHz)" if args.native else "0.5 s, 44.1 kHz",
         "machine": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
     }
@@ -252,6 +257,11 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="map: local workers")
     parser.add_argument("--c-stride", type=int, default=1, help="map: time every K-th cell")
     parser.add_argument("--cells", type=int, default=4000, help="scaling: cells")
+    parser.add_argument(
+        "--native",
+        action="store_true",
+        help="scaling: the config's own duration and sample rate, not 0.5 s at 44.1 kHz",
+    )
     parser.add_argument("--tasks", type=int, default=2000, help="overhead: no-op tasks")
     parser.add_argument("--batch-cells", type=int, default=300, help="overhead: cells a task")
     args = parser.parse_args()

@@ -54,8 +54,13 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         finally:
             client.close()
         return
+    import dask
+
     n = workers if workers is not None else default_workers()
     with (
+        dask.config.set(
+            {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in MALLOC_ENV.items()}
+        ),
         LocalCluster(
             n_workers=n,
             threads_per_worker=1,
@@ -65,6 +70,14 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
         Client(cluster) as client,
     ):
         yield client
+
+
+#: glibc allocator settings of the local workers (set before they spawn). distributed's default
+#: ``MALLOC_TRIM_THRESHOLD_`` of 64 KiB also fixes the mmap threshold at 128 KiB, so every
+#: per-cell array (0.2-1.4 MB of waveform) became a fresh mmap whose pages fault in zeroed and
+#: go back on free: 6.5 s of system time per 1000 cells of 2 s at 88.2 kHz, a third of a
+#: 1-worker sweep's wall time. With these the arrays are reused from the heap (0.8 s).
+MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": 64 * 2**20, "MALLOC_TRIM_THRESHOLD_": 128 * 2**20}
 
 
 def worker_threads(client: Any | None) -> int:
