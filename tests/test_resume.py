@@ -146,7 +146,9 @@ def test_sigkilled_sweep_resumes_to_the_same_store(tmp_path: Path, sig: int) -> 
     sweep(SMOKE, whole, overrides=GRID, workers=0, cell_fn=toy_cell)
     part = tmp_path / "part.zarr"
     script = KILL_SCRIPT.format(tests=str(TESTS), smoke=str(SMOKE), out=str(part), grid=GRID)
-    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.05"}
+    # 0.2 s a cell: after the first chunk about 3 s remain for the look, the signal and its
+    # delivery (at 0.05 s a loaded CI box once let the sweep finish before SIGINT landed)
+    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.2"}
     proc = subprocess.Popen([sys.executable, "-c", script], env=env)
     n = kill_when_partly_done(proc, part, 18, timeout_s=120, sig=sig)
     assert n % 3 == 0  # whole chunks only
