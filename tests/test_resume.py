@@ -118,6 +118,13 @@ sweep({smoke!r}, {out!r}, overrides={grid!r}, workers=0, cell_fn=slow_toy_cell)
 """
 
 
+def _terminal_sigint() -> None:
+    """SIGINT as at a terminal (Ctrl-C), in the child: a shell's background job, such as a CI
+    runner's, starts with SIGINT ignored, and Python then installs no KeyboardInterrupt
+    handler, so the child would never see the signal."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def kill_when_partly_done(
     proc: subprocess.Popen, out: Path, total: int, timeout_s: float, sig: int = signal.SIGKILL
 ) -> int:
@@ -146,10 +153,8 @@ def test_sigkilled_sweep_resumes_to_the_same_store(tmp_path: Path, sig: int) -> 
     sweep(SMOKE, whole, overrides=GRID, workers=0, cell_fn=toy_cell)
     part = tmp_path / "part.zarr"
     script = KILL_SCRIPT.format(tests=str(TESTS), smoke=str(SMOKE), out=str(part), grid=GRID)
-    # 0.2 s a cell: after the first chunk about 3 s remain for the look, the signal and its
-    # delivery (at 0.05 s a loaded CI box once let the sweep finish before SIGINT landed)
-    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.2"}
-    proc = subprocess.Popen([sys.executable, "-c", script], env=env)
+    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.05"}
+    proc = subprocess.Popen([sys.executable, "-c", script], env=env, preexec_fn=_terminal_sigint)
     n = kill_when_partly_done(proc, part, 18, timeout_s=120, sig=sig)
     assert n % 3 == 0  # whole chunks only
     summary = run_sweep(SMOKE, part, overrides=GRID, workers=0, cell_fn=toy_cell)
