@@ -551,36 +551,29 @@ def run_search(
     """
     runs = tuple(range(evaluator.n_runs))
     fitted = evaluator.losses(("calibrated",), calibration.config, runs)
-    base = try_candidate(
-        evaluator,
-        BASE_CANDIDATE,
-        calibration,
-        folds,
-        fitted,
-        seed=seed,
-        popsize=popsize,
-        maxiter=maxiter,
-        on_fold=on_fold,
-    )
-    if log is not None:
-        log(
-            f"base model: held-out error {base.error_after:.4f} (in-sample "
-            f"{float(np.mean(fitted)):.4f})"
-        )
-    base_losses = base.run_losses
-    results = []
-    for cand in candidates:
-        res = try_candidate(
+
+    def fit(candidate: Candidate, reference_losses: np.ndarray) -> CandidateResult:
+        return try_candidate(
             evaluator,
-            cand,
+            candidate,
             calibration,
             folds,
-            base_losses,
+            reference_losses,
             seed=seed,
             popsize=popsize,
             maxiter=maxiter,
             on_fold=on_fold,
         )
+
+    base = fit(BASE_CANDIDATE, fitted)
+    if log is not None:
+        log(
+            f"base model: held-out error {base.error_after:.4f} (in-sample "
+            f"{float(np.mean(fitted)):.4f})"
+        )
+    results = []
+    for cand in candidates:
+        res = fit(cand, base.run_losses)
         if log is not None:
             log(
                 f"{cand.name}: held-out error {res.error_after:.4f} "
