@@ -9,7 +9,7 @@ import pytest
 from physics_helpers import cello_d
 from playmap.physics.friction import steady_thermal_mu
 from playmap.physics.model import prepare
-from playmap.simulate import run_kernel, simulate
+from playmap.simulate import kernel_arguments, run_kernel, simulate
 
 ALL_EFFECTS = (
     "effects.torsion.enabled=true",
@@ -80,40 +80,9 @@ def test_thermal_law_steady_sliding_follows_its_steady_curve(heat_model, bow_spe
 
 
 def _call(fn, inputs):
-    size = inputs.buffer_size
-    n = inputs.bow_speed_m_s.shape[0]
-    out = [
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n),
-        np.zeros(n, dtype=np.int8),
-        np.zeros(0),
-        np.zeros(0),
-    ]
-    status = fn(
-        inputs.bow_speed_m_s,
-        inputs.bow_force_n,
-        inputs.z0_kg_s,
-        inputs.ints,
-        inputs.reals,
-        inputs.h_bridge,
-        inputs.h_nut,
-        inputs.h_tb,
-        inputs.h_tn,
-        inputs.fparams,
-        inputs.tparams,
-        inputs.heat_decay,
-        inputs.heat_gain,
-        np.zeros(size),
-        np.zeros(size),
-        np.zeros(size),
-        np.zeros(size),
-        np.zeros(size),
-        np.zeros(1),
-        np.zeros(1),
-        *out,
-    )
-    return status, out
+    """Run a kernel loop ``fn`` on freshly allocated arguments (those ``simulate`` passes)."""
+    args, out = kernel_arguments(inputs)
+    return fn(*args), list(out.values())
 
 
 @pytest.mark.parametrize("law", ["hyperbolic", "exponential"])
@@ -152,42 +121,7 @@ def test_torsion_thermal_loop_is_the_full_loop(extra):
     from playmap.kernels import msw
 
     inputs = prepare(cello_d("gesture.force_n=1.0", "gesture.duration_s=0.5", *extra))
-    size = inputs.buffer_size
-    n = inputs.bow_speed_m_s.shape[0]
-    results = []
-    for fn in (msw._run_full, msw.run_msw):
-        out = [
-            np.zeros(n),
-            np.zeros(n),
-            np.zeros(n),
-            np.zeros(n, dtype=np.int8),
-            np.zeros(n),
-            np.zeros(0),
-        ]
-        status = fn(
-            inputs.bow_speed_m_s,
-            inputs.bow_force_n,
-            inputs.z0_kg_s,
-            inputs.ints,
-            inputs.reals,
-            inputs.h_bridge,
-            inputs.h_nut,
-            inputs.h_tb,
-            inputs.h_tn,
-            inputs.fparams,
-            inputs.tparams,
-            inputs.heat_decay,
-            inputs.heat_gain,
-            np.zeros(size),
-            np.zeros(size),
-            np.zeros(size),
-            np.zeros(size),
-            np.zeros(size),
-            np.zeros(max(1, inputs.heat_decay.shape[0])),
-            np.zeros(1),
-            *out,
-        )
-        results.append((status, out))
+    results = [_call(fn, inputs) for fn in (msw._run_full, msw.run_msw)]
     (n_full, full), (n_tt, tt) = results
     assert n_full == n_tt > 0
     for a, b in zip(full, tt, strict=True):
