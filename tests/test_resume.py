@@ -125,6 +125,20 @@ def _terminal_sigint() -> None:
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+def start_slow_sweep(out: Path, cell_s: float) -> subprocess.Popen:
+    """The smoke grid swept into ``out`` by a child process, ``cell_s`` seconds a cell."""
+    script = KILL_SCRIPT.format(tests=str(TESTS), smoke=str(SMOKE), out=str(out), grid=GRID)
+    env = {**os.environ, "PLAYMAP_TEST_CELL_S": str(cell_s)}
+    return subprocess.Popen([sys.executable, "-c", script], env=env, preexec_fn=_terminal_sigint)
+
+
+def wait_until_partly_done(out: Path, total: int, timeout_s: float = 120) -> None:
+    """Return once some but not all ``total`` cells of ``out`` are done (or on timeout)."""
+    deadline = time.monotonic() + timeout_s
+    while not (0 < done_cells(out) < total) and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
 def kill_when_partly_done(
     proc: subprocess.Popen, out: Path, total: int, timeout_s: float, sig: int = signal.SIGKILL
 ) -> int:
@@ -152,9 +166,7 @@ def test_sigkilled_sweep_resumes_to_the_same_store(tmp_path: Path, sig: int) -> 
     whole = tmp_path / "whole.zarr"
     sweep(SMOKE, whole, overrides=GRID, workers=0, cell_fn=toy_cell)
     part = tmp_path / "part.zarr"
-    script = KILL_SCRIPT.format(tests=str(TESTS), smoke=str(SMOKE), out=str(part), grid=GRID)
-    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.05"}
-    proc = subprocess.Popen([sys.executable, "-c", script], env=env, preexec_fn=_terminal_sigint)
+    proc = start_slow_sweep(part, cell_s=0.05)
     n = kill_when_partly_done(proc, part, 18, timeout_s=120, sig=sig)
     assert n % 3 == 0  # whole chunks only
     summary = run_sweep(SMOKE, part, overrides=GRID, workers=0, cell_fn=toy_cell)
@@ -187,13 +199,9 @@ def test_a_reader_mid_sweep_sees_finished_cells_and_their_count(tmp_path: Path) 
     """Opened with plain xarray while a sweep runs, the store shows the finished cells, fill
     elsewhere, and a ``cells_done`` attribute that matches the done mask."""
     part = tmp_path / "part.zarr"
-    script = KILL_SCRIPT.format(tests=str(TESTS), smoke=str(SMOKE), out=str(part), grid=GRID)
-    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.3"}
-    proc = subprocess.Popen([sys.executable, "-c", script], env=env)
+    proc = start_slow_sweep(part, cell_s=0.3)
     try:
-        deadline = time.monotonic() + 120
-        while not (0 < done_cells(part) < 18) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until_partly_done(part, 18)
         proc.send_signal(signal.SIGSTOP)  # freeze the writer mid-sweep, maybe mid-chunk
         ds = xr.open_zarr(part)
         done = ds.done.values
@@ -212,13 +220,9 @@ def test_a_reader_mid_sweep_sees_finished_cells_and_their_count(tmp_path: Path) 
 @pytest.mark.integration
 def test_a_second_sweep_into_a_busy_store_is_refused(tmp_path: Path) -> None:
     part = tmp_path / "part.zarr"
-    script = KILL_SCRIPT.format(tests=str(TESTS), smoke=str(SMOKE), out=str(part), grid=GRID)
-    env = {**os.environ, "PLAYMAP_TEST_CELL_S": "0.3"}
-    proc = subprocess.Popen([sys.executable, "-c", script], env=env)
+    proc = start_slow_sweep(part, cell_s=0.3)
     try:
-        deadline = time.monotonic() + 120
-        while not (0 < done_cells(part) < 18) and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until_partly_done(part, 18)
         sets = [x for item in GRID for x in ("--set", item)]
         second = subprocess.run(
             [
