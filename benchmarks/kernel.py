@@ -4,7 +4,10 @@ Workload (engine issue): 400 cells, force 0.02-5 N log-spaced x beta 0.03-0.25 l
 (20 x 20), cello D, hyperbolic friction, 44.1 kHz, 0.5 s each, step start at 0.1 m/s, full
 duration (no early stop). Inputs are prepared beforehand (``physics.model.prepare``); only the
 kernel call is timed, with fresh zeroed buffers each call. Variants of playmap's kernel: the
-thermal law, thermal scaling of the hyperbolic law, torsion, torsion + thermal, all effects on.
+thermal law, thermal scaling of the hyperbolic law, torsion, torsion + thermal, all effects on;
+and ``base_bridge_only``, the base model recording only the bridge force
+(``simulate(record="bridge")``, what sweeps and ``diagnose`` run; ``base`` records every
+output, as ``playmap simulate`` does).
 
 The C reference (``benchmarks/reference_c/msw_ref.c``: the base model's loop in plain C, built
 with ``gcc -O3 -march=native``) runs the base workload when a C compiler exists. Its inputs
@@ -50,6 +53,7 @@ from playmap.physics.model import prepare
 
 VARIANTS = {
     "base": [],
+    "base_bridge_only": [],
     "thermal_law": ['friction.law="thermal"'],
     "thermal": ["effects.thermal.enabled=true"],
     "torsion": ["effects.torsion.enabled=true"],
@@ -62,13 +66,17 @@ VARIANTS = {
         "effects.bending_stiffness.enabled=true",
     ],
 }
+#: Variants run with another ``record`` mode of the kernel (``simulate(record="bridge")``: the
+#: bridge force only, what sweeps and ``diagnose`` record).
+RECORD = {"base_bridge_only": 2}
 #: The issue's limits: playmap's base kernel within 1.3x the C loop, torsion + thermal within
 #: 2.5x the C base loop.
 TARGETS = {"base_vs_c": 1.3, "torsion_thermal_vs_c_base": 2.5}
 
 
-def workload(side: int, extra: list[str]) -> list[Any]:
-    """Prepared inputs of the ``side`` x ``side`` force x beta workload with ``extra`` set."""
+def workload(side: int, extra: list[str], record: int = 1) -> list[Any]:
+    """Prepared inputs of the ``side`` x ``side`` force x beta workload with ``extra`` set,
+    in the kernel's ``record`` mode."""
     forces = np.geomspace(0.02, 5.0, side)
     betas = np.geomspace(0.03, 0.25, side)
     base = [
@@ -78,11 +86,17 @@ def workload(side: int, extra: list[str]) -> list[Any]:
         "gesture.bow_speed_m_s=0.1",
         *extra,
     ]
-    return [
+    cells = [
         prepare(load_config(overrides=[*base, f"gesture.force_n={f}", f"gesture.beta={b}"]))
         for f in forces
         for b in betas
     ]
+    if record != 1:
+        for i, c in enumerate(cells):
+            ints = c.ints.copy()
+            ints[14] = record
+            cells[i] = c._replace(ints=ints)
+    return cells
 
 
 def numba_call(inputs: Any, fn: Any = None) -> tuple[float, int, dict[str, np.ndarray]]:
@@ -154,7 +168,7 @@ def measure(
 ) -> tuple[dict[str, list[float]], dict[str, list[Any]]]:
     """ns/sample per pass: each variant's numba kernel (and ``candidate_<variant>``) and
     (``c_base``) the C base loop; also the prepared inputs by variant."""
-    inputs = {name: workload(side, VARIANTS[name]) for name in names}
+    inputs = {name: workload(side, VARIANTS[name], RECORD.get(name, 1)) for name in names}
     base = inputs["base"] if "base" in inputs else workload(side, [])
     kernels: dict[str, tuple[str, Any]] = {name: (name, None) for name in names}
     if candidate is not None:

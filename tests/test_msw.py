@@ -126,3 +126,107 @@ def test_torsion_thermal_loop_is_the_full_loop(extra):
     assert n_full == n_tt > 0
     for a, b in zip(full, tt, strict=True):
         assert np.array_equal(a, b)
+
+
+def _exp_values(fn_name, xs):
+    """``msw.<fn_name>`` (inline-only helpers) evaluated on ``xs`` inside a jitted loop."""
+    from numba import njit
+
+    from playmap.kernels import msw
+
+    fn = getattr(msw, fn_name)
+
+    @njit
+    def evaluate(values):
+        out = np.empty_like(values)
+        for i in range(values.size):
+            out[i] = fn(values[i])
+        return out
+
+    return evaluate(xs)
+
+
+def test_exp_is_within_one_ulp_of_math_exp():
+    """The loops' inline exp (the general loop's diffusion path) stays within 1 ulp of libm."""
+    import math
+
+    rng = np.random.default_rng(7)
+    xs = np.concatenate(
+        [rng.uniform(-700.0, 709.0, 200_000), rng.uniform(-40.0, 40.0, 200_000), [0.0, 1.0]]
+    )
+    got = _exp_values("_exp", xs)
+    want = np.array([math.exp(x) for x in xs])
+    assert np.all(np.abs(got - want) <= np.spacing(want))
+    edges = _exp_values("_exp", np.array([-800.0, 709.77, 800.0]))
+    assert edges[0] == math.exp(-700.0) and np.isinf(edges[1:]).all()
+
+
+def test_scaled_exp_is_within_one_ulp():
+    """``_exp2n(w) = 2^(w / 4096)``, the lumped thermal state's exp (the state is carried in
+    units of ln 2 / 4096): within 1 ulp of the exact value (80-bit reference), plus the
+    reference's own error; the table is correctly rounded."""
+    from decimal import Decimal, localcontext
+
+    from playmap.kernels import msw
+
+    rng = np.random.default_rng(8)
+    ws = np.concatenate(
+        [
+            rng.uniform(msw.EXPN_LOW, msw.EXPN_HIGH, 200_000),
+            rng.uniform(-3e5, 3e5, 200_000),
+            np.arange(-5000.0, 5000.0, 0.37),
+        ]
+    )
+    got = _exp_values("_exp2n", ws).astype(np.longdouble)
+    want = np.exp2(ws.astype(np.longdouble) / msw._EXP_N)
+    ulps = np.abs(got - want) / np.spacing(want.astype(np.float64)).astype(np.longdouble)
+    assert float(ulps.max()) <= 1.02
+    edges = _exp_values("_exp2n", np.array([msw.EXPN_LOW - 1.0, msw.EXPN_HIGH, 0.0, 4096.0]))
+    assert edges[0] == 2.0**-1009 and np.isinf(edges[1]) and edges[2] == 1.0 and edges[3] == 2.0
+    table = msw._EXP_TABLE_BITS.view(np.float64)
+    with localcontext() as ctx:
+        ctx.prec = 40
+        step = Decimal(2).ln() / msw._EXP_N
+        for j in range(0, msw._EXP_N, 37):
+            assert table[j] == float((step * j).exp())
+
+
+@pytest.mark.parametrize(
+    "extra",
+    [
+        ("simulation.early_stop=true",),
+        ("simulation.early_stop=false",),
+        ("effects.torsion.enabled=true",),
+        ('friction.law="exponential"',),
+    ],
+)
+def test_bridge_only_recording_changes_nothing_it_records(extra):
+    """``record="bridge"`` (sweeps, diagnosis) skips the v, f and stick/slip stores of the
+    base loop; the bridge force and samples simulated are exactly those of a full run."""
+    cfg = cello_d("gesture.force_n=1.0", "gesture.duration_s=0.6", *extra)
+    full, lean = simulate(cfg), simulate(cfg, record="bridge")
+    assert lean.n_samples == full.n_samples > 0
+    assert np.array_equal(lean.bridge_force_n, full.bridge_force_n)
+    assert lean.bow_velocity_m_s.size == lean.friction_force_n.size == lean.stuck.size == 0
+    with pytest.raises(ValueError, match="record must be one of"):
+        simulate(cfg, record="everything")
+
+
+@pytest.mark.parametrize("record", [1, 2])
+@pytest.mark.parametrize("early_stop", ["true", "false"])
+def test_a_non_finite_state_is_reported_whatever_is_recorded(record, early_stop):
+    """A NaN in a travelling wave must come back as STATUS_NONFINITE, also when v and f
+    (where the specialised loops look for it) are not stored."""
+    from playmap.kernels import msw
+
+    cfg = cello_d("gesture.force_n=1.0", "gesture.duration_s=0.3")
+    inputs = prepare(cfg.replace_path("simulation.early_stop", early_stop == "true"))
+    ints = inputs.ints.copy()
+    ints[14] = record
+    inputs = inputs._replace(ints=ints)
+    clean_args, _ = kernel_arguments(inputs)
+    assert msw.run_msw(*clean_args) > 0
+    wave = np.zeros(64)
+    wave[-5] = np.nan  # reaches the bow a few samples in
+    args, _ = kernel_arguments(inputs, initial_nut_wave_m_s=wave)
+    assert msw.run_msw(*args) == msw.STATUS_NONFINITE

@@ -2,8 +2,9 @@
  * msw_ref.c - playmap's base MSW per-sample loop in plain C (the reference for kernel speed).
  *
  * The same loop as playmap.kernels.msw._run_base (what run_msw runs for the base model):
- * delay lines as power-of-two rings, held interleaved in one ring whose first three
- * positions are mirrored past its end (so a Lagrange-3 read is one index and four loads),
+ * the delay lines (power-of-two rings for the caller) held interleaved in one linear buffer,
+ * chunk by chunk, with the ring's history copied in front of each chunk (so a Lagrange-3
+ * read is one index without a wrap and four loads),
  * Lagrange-3 fractional reads, one-pole loss filters at both ends, the hyperbolic friction
  * law's largest root, the stick/slip hysteresis rule, the online slip bookkeeping of early
  * stopping, and the four recorded outputs. The solve works with fy = f Y (the velocity the
@@ -28,6 +29,7 @@
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
+#include <string.h>
 
 #define MSW_NONFINITE (-1)
 #define MSW_UNSUPPORTED (-2)
@@ -138,16 +140,18 @@ int64_t msw_ref(
     const double mu_s_y = mu_s_curve * y_str; /* the sticking limit on |x0| is mu_s Y F */
     const double v4 = 4.0 * v0;
 
-    /* interleaved mirrored ring: position i of line L at ring[4 i + L] (0 a, 1 n, 2 b) */
-    double *ring = malloc(sizeof(double) * (size_t)(4 * (mask + 4)));
-    if (ring == NULL)
+    /* the lines interleaved in one linear buffer, chunk by chunk: position p of line L at
+     * lin[4 p + L] (0 a, 1 n, 2 b); positions 0 .. h-1 hold the h samples before the chunk,
+     * sample t of the chunk starting at t0 sits at position h + t - t0 (no wrap in the loop) */
+    const int64_t h = mask + 1, chunk = 4 * h;
+    double *lin = malloc(sizeof(double) * (size_t)(4 * (h + chunk)));
+    if (lin == NULL)
         return MSW_UNSUPPORTED;
-    for (int64_t i = 0; i < mask + 4; ++i) {
-        ring[4 * i] = buf_a[i & mask];
-        ring[4 * i + 1] = buf_n[i & mask];
-        ring[4 * i + 2] = buf_b[i & mask];
+    for (int64_t i = 0; i < h; ++i) { /* position i: sample i - h, at ring index i */
+        lin[4 * i] = buf_a[i];
+        lin[4 * i + 1] = buf_n[i];
+        lin[4 * i + 2] = buf_b[i];
     }
-    const int64_t mask4 = 4 * mask, size4 = 4 * mask + 4;
     const int64_t off_b = 4 * (m_b + 2), off_n = 4 * (m_n + 2), off_a = 4 * n_tb;
 
     double rb = 0.0, wn = 0.0;
@@ -155,87 +159,94 @@ int64_t msw_ref(
     double es[12] = {0.0};
     es[11] = -1.0;
 
-    int64_t n_done = n_total;
-    for (int64_t t = 0; t < n_total; ++t) {
-        const double vb = bow_speed[t];
-        const double fb = bow_force[t];
-        const int64_t t4 = 4 * t;
+    int64_t n_done = n_total, t0 = 0, t1 = 0;
+    for (;;) {
+        t1 = t0 + chunk < n_total ? t0 + chunk : n_total;
+        const int64_t qoff = 4 * (h - t0); /* sample t at position t + h - t0 */
+        for (int64_t t = t0; t < t1; ++t) {
+            const double vb = bow_speed[t];
+            const double fb = bow_force[t];
+            const int64_t q = 4 * t + qoff;
 
-        /* 1. incoming waves (the newest bridge-side tap enters x0 last) */
-        const int64_t ib = (t4 - off_b) & mask4;
-        const double xb = ring[ib + 14];
-        const double wb_r = (hb3 * ring[ib + 2] + hb2 * ring[ib + 6]) + hb1 * ring[ib + 10];
-        const double wb = wb_r + hb0 * xb;
-        const int64_t in = (t4 - off_n) & mask4;
-        const double x_n
-            = ((hn3 * ring[in + 1] + hn2 * ring[in + 5]) + hn1 * ring[in + 9]) + hn0 * ring[in + 13];
-        wn = nb0_n * x_n + a1_n * wn;
-        const double vh = wb + wn;
+            /* 1. incoming waves (the newest bridge-side tap enters x0 last) */
+            const int64_t ib = q - off_b;
+            const double xb = lin[ib + 14];
+            const double wb_r = (hb3 * lin[ib + 2] + hb2 * lin[ib + 6]) + hb1 * lin[ib + 10];
+            const double wb = wb_r + hb0 * xb;
+            const int64_t in = q - off_n;
+            const double x_n
+                = ((hn3 * lin[in + 1] + hn2 * lin[in + 5]) + hn1 * lin[in + 9]) + hn0 * lin[in + 13];
+            wn = nb0_n * x_n + a1_n * wn;
+            const double vh = wb + wn;
 
-        /* 2. friction solve with the hysteresis rule */
-        const double x0 = ((vb - wn) - wb_r) - hb0 * xb;
-        const double ax = fabs(x0);
-        const int64_t direction = x0 >= 0.0 ? 1 : -1;
-        int go_slip = 1;
-        if (direction != slip_dir)
-            go_slip = ax > mu_s_y * fb;
-        double fy = x0;
-        int slipping = 0;
-        if (go_slip) { /* largest root D = s/2 - b/2 of D + k mu(D) = ax */
-            const double kk = y_str * fb;
-            const double b = (v0 + kk * mu_d) - ax;
-            const double s = sqrt(b * b - v4 * (kk * mu_s - ax)); /* NaN: no root */
-            if (s > b) {
-                /* sign (ax - D), |.| in [0, the static level] (exactly 0 without bow force) */
-                const double m0 = (ax + 0.5 * b) - 0.5 * s;
-                const double m = m0 > 0.0 ? m0 : 0.0;
-                const double lim = kk * mu_s;
-                slipping = 1;
-                fy = copysign(lim < m ? lim : m, x0);
+            /* 2. friction solve with the hysteresis rule */
+            const double x0 = ((vb - wn) - wb_r) - hb0 * xb;
+            const double ax = fabs(x0);
+            const int64_t direction = x0 >= 0.0 ? 1 : -1;
+            int go_slip = 1;
+            if (direction != slip_dir)
+                go_slip = ax > mu_s_y * fb;
+            double fy = x0;
+            int slipping = 0;
+            if (go_slip) { /* largest root D = s/2 - b/2 of D + k mu(D) = ax */
+                const double kk = y_str * fb;
+                const double b = (v0 + kk * mu_d) - ax;
+                const double s = sqrt(b * b - v4 * (kk * mu_s - ax)); /* NaN: no root */
+                if (s > b) {
+                    /* sign (ax - D), |.| in [0, the static level] (exactly 0 without bow force) */
+                    const double m0 = fma(-0.5, s, ax + 0.5 * b); /* s/2 is exact */
+                    const double m = m0 > 0.0 ? m0 : 0.0;
+                    const double lim = kk * mu_s;
+                    slipping = 1;
+                    fy = copysign(lim < m ? lim : m, x0);
+                }
+            }
+            if (slipping) {
+                if (slip_dir == 0 && stop_periods > 0) /* stick -> slip transition */
+                    es_slip(es, t, period, stop_tol);
+                slip_dir = direction;
+            } else {
+                slip_dir = 0;
+            }
+            const double f = fy * inv_y;
+            const double v = vh + fy;
+
+            /* 3. outgoing waves; bridge reflection */
+            const double un = wb + fy;
+            lin[q] = wn + fy;
+            lin[q + 1] = un;
+            const double a = lin[q - off_a];
+            rb = nb0_b * a + a1_b * rb;
+            lin[q + 2] = rb;
+
+            /* 4. outputs */
+            out_bridge[t] = z0 * (a - rb);
+            out_v[t] = v;
+            out_f[t] = f;
+            out_stuck[t] = slip_dir == 0 ? 1 : 0;
+
+            /* early stop: a settled pattern (see playmap.kernels.msw._es_stop) */
+            if (stop_periods > 0
+                && es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period)) {
+                n_done = t + 1;
+                break;
             }
         }
-        if (slipping) {
-            if (slip_dir == 0 && stop_periods > 0) /* stick -> slip transition */
-                es_slip(es, t, period, stop_tol);
-            slip_dir = direction;
-        } else {
-            slip_dir = 0;
-        }
-        const double f = fy * inv_y;
-        const double v = vh + fy;
-
-        /* 3. outgoing waves; bridge reflection */
-        const int64_t iw = t4 & mask4;
-        const double un = wb + fy;
-        ring[iw] = wn + fy;
-        ring[iw + 1] = un;
-        const double a = ring[(t4 - off_a) & mask4];
-        rb = nb0_b * a + a1_b * rb;
-        ring[iw + 2] = rb;
-        if (iw < 12) { /* the first three positions are mirrored past the end */
-            ring[iw + size4 + 1] = un;
-            ring[iw + size4 + 2] = rb;
-        }
-
-        /* 4. outputs */
-        out_bridge[t] = z0 * (a - rb);
-        out_v[t] = v;
-        out_f[t] = f;
-        out_stuck[t] = slip_dir == 0 ? 1 : 0;
-
-        /* early stop: a settled pattern (see playmap.kernels.msw._es_stop) */
-        if (stop_periods > 0
-            && es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period)) {
-            n_done = t + 1;
+        if (n_done < n_total || t1 >= n_total)
             break;
-        }
+        /* the chunk's last h positions become the next one's history */
+        memcpy(lin, lin + 4 * (t1 - t0), sizeof(double) * (size_t)(4 * h));
+        t0 = t1;
     }
+    /* positions p0 .. p0 + mask hold samples n_done - h .. n_done - 1 */
+    const int64_t p0 = n_done - t0;
     for (int64_t i = 0; i <= mask; ++i) {
-        buf_a[i] = ring[4 * i];
-        buf_n[i] = ring[4 * i + 1];
-        buf_b[i] = ring[4 * i + 2];
+        const int64_t j = (n_done + i) & mask, q = 4 * (p0 + i);
+        buf_a[j] = lin[q];
+        buf_n[j] = lin[q + 1];
+        buf_b[j] = lin[q + 2];
     }
-    free(ring);
+    free(lin);
     if (!all_finite(out_v, n_done) || !all_finite(out_f, n_done))
         return MSW_NONFINITE;
     return n_done;

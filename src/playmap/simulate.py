@@ -35,6 +35,8 @@ class Run:
     ``temperature_c``: contact temperature, C (thermal friction only). ``hair_deflection_m``:
     bow-hair deflection, m (hair compliance only). ``bow_speed_m_s``/``force_n``: the gesture.
     ``n_samples``: samples simulated (early stopping may end before the configured duration).
+    With ``simulate(..., record="bridge")`` ``bow_velocity_m_s``, ``friction_force_n`` and
+    ``stuck`` are empty (not recorded).
     """
 
     config: SimConfig
@@ -197,13 +199,25 @@ def run_kernel(
     return int(run_msw(*args)), out
 
 
-def simulate(config: SimConfig) -> Run:
+#: ``simulate``'s recording modes and the kernel's ``record`` codes for them (``ints`` slot
+#: ``RECORD_SLOT`` of :func:`~playmap.kernels.msw.run_msw`).
+RECORD_MODES = {"all": 1, "bridge": 2}
+RECORD_SLOT = 14
+
+
+def simulate(config: SimConfig, *, record: str = "all") -> Run:
     """Simulate one bowing gesture with the MSW travelling-wave model.
 
     Parameters
     ----------
     config
         A validated :class:`~playmap.config.SimConfig`.
+    record
+        ``"all"``: every output. ``"bridge"``: what a measurement sees, the bridge force
+        (and the temperature or hair deflection of the models that have them); the bow-point
+        velocity, friction force and stick/slip state are left out (the base model's loop
+        then skips storing them, about 15 % faster; ``Run`` holds them empty). Sweeps and
+        ``diagnose`` use ``"bridge"``: they classify from the bridge force alone.
 
     Returns
     -------
@@ -215,7 +229,13 @@ def simulate(config: SimConfig) -> Run:
     SimulationError
         If the state became non-finite (reported as a failed cell by sweeps).
     """
+    if record not in RECORD_MODES:
+        raise ValueError(f"record must be one of {sorted(RECORD_MODES)}, not {record!r}")
     inputs = prepare(config)
+    if record != "all":
+        ints = inputs.ints.copy()
+        ints[RECORD_SLOT] = RECORD_MODES[record]
+        inputs = inputs._replace(ints=ints)
     status, out = run_kernel(inputs)
     if status < 0:
         raise SimulationError(
@@ -229,9 +249,9 @@ def simulate(config: SimConfig) -> Run:
         f0_hz=inputs.f0_hz,
         z0_kg_s=inputs.z0_kg_s,
         bridge_force_n=out["bridge"][:n],
-        bow_velocity_m_s=out["v"][:n],
-        friction_force_n=out["f"][:n],
-        stuck=out["stuck"][:n].astype(bool),
+        bow_velocity_m_s=out["v"][:n] if record == "all" else out["v"][:0],
+        friction_force_n=out["f"][:n] if record == "all" else out["f"][:0],
+        stuck=out["stuck"][: n if record == "all" else 0].astype(bool),
         temperature_c=out["temp"][:n] if out["temp"].size else None,
         hair_deflection_m=out["hair"][:n] if out["hair"].size else None,
         bow_speed_m_s=inputs.bow_speed_m_s[:n],

@@ -62,7 +62,7 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     from playmap.classify.regimes import classify_run
     from playmap.simulate import simulate
 
-    run = simulate(cell.config)
+    run = simulate(cell.config, record="bridge")  # classified from the bridge force alone
     values = dict(classify_run(run).as_dict())
     values["samples_simulated"] = int(run.n_samples)
     return values

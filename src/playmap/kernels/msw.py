@@ -21,9 +21,11 @@ Per sample ``t``:
    contact velocity, friction force, stick state, temperature, hair deflection.
 
 Buffers are rings of power-of-two length; sample ``t - j`` of a line lives at ``(t - j) & mask``.
-The specialised loops copy them into one interleaved ring with its first positions mirrored
-past the end (:func:`_ring_in`) and back at the end. docs/design/kernel.md, "Kernel speed",
-gives the reasons for the loops' form.
+The specialised loops copy them, before the loop, into one interleaved buffer and back at the
+end: the torsion/thermal loop into a ring with its first positions mirrored past the end
+(:func:`_ring_in`), the base loop into a linear buffer that it refills chunk by chunk
+(:func:`_lin_in`), so its reads never wrap. docs/design/kernel.md, "Kernel speed", gives the
+reasons for the loops' form.
 """
 
 from __future__ import annotations
@@ -41,6 +43,10 @@ from playmap.kernels.friction_solve import (
     curve_mu,
     slip_root,
 )
+
+#: The torsion/thermal loop's compile-time families (:func:`_run_tt`): read from ``ints`` at
+#: run time, torsion alone, the thermal law (lumped heat), thermal scaling (lumped heat).
+TT_GENERIC, TT_TORSION, TT_LAW, TT_SCALING = 0, 1, 2, 3
 
 #: Status codes (negative: failure at sample ``-status - 1`` is not used; see simulate.py).
 STATUS_NONFINITE = -1
@@ -87,6 +93,96 @@ def _fma(typingctx, a, b, c):
 
 
 @intrinsic
+def _likely(typingctx, cond):
+    """``cond``, marked as almost always true (``llvm.expect``): LLVM then keeps the branch
+    on it rather than computing both sides and selecting."""
+    sig = types.boolean(types.boolean)
+
+    def codegen(context, builder, signature, args):
+        i1 = ir.IntType(1)
+        fn = builder.module.declare_intrinsic("llvm.expect", [i1], ir.FunctionType(i1, [i1, i1]))
+        return builder.call(fn, [args[0], ir.Constant(i1, 1)])
+
+    return sig, codegen
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _clamp(m: float, hi: float) -> float:
+    """``min(max(m, 0), hi)``, with the test that it changes nothing on the likely branch:
+    ``m`` is the slip solve's ``k mu(D)``, in ``(0, hi]`` but for rounding (or no bow force),
+    so the usual path waits for no max/min (bit for bit the same result)."""
+    if _likely(m > 0.0 and m <= hi):
+        return m
+    return min(max(m, 0.0), hi)
+
+
+@intrinsic
+def _bits(typingctx, x):
+    """The bit pattern of a float64, as an int64."""
+    sig = types.int64(types.float64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.IntType(64))
+
+    return sig, codegen
+
+
+@intrinsic
+def _from_bits(typingctx, i):
+    """The float64 with the bit pattern ``i`` (an int64)."""
+    sig = types.float64(types.int64)
+
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], ir.DoubleType())
+
+    return sig, codegen
+
+
+def _exp_constants(n: int) -> tuple[np.ndarray, float, tuple[float, ...]]:
+    """:func:`_exp2n`'s table and constants for ``n`` steps per octave: the bit patterns of
+    ``2^(j/n)``, ``j = 0 .. n-1``, correctly rounded (a 160-bit fixed-point product chain,
+    whose error is far below a tie); ``n / ln 2``; the Taylor coefficients of ``exp(r) - 1``
+    in units of ``ln 2 / n``, ``(ln 2 / n)^i / i!`` for ``i = 1 .. 3``."""
+    from decimal import Decimal, localcontext
+
+    with localcontext() as ctx:
+        ctx.prec = 80
+        step_up = int(Decimal(2) ** (Decimal(1) / n) * Decimal(2) ** 160)
+        ln2 = Decimal(2).ln()
+        step = ln2 / n
+        inv = float(n / ln2)
+        coeffs = tuple(float(step**i / math.factorial(i)) for i in range(1, 4))
+    fixed = 1 << 160
+    values = []
+    for _ in range(n):
+        values.append(float(fixed) / 2.0**160)  # int -> float rounds correctly
+        fixed = (fixed * step_up) >> 160
+    return np.array(values).view(np.int64), inv, coeffs
+
+
+_EXP_BITS = 12  # log2 of the table steps per octave
+_EXP_N = 1 << _EXP_BITS
+_EXP_TABLE_BITS, _EXPN_INV, _EXPN_C = _exp_constants(_EXP_N)
+_EXPN_C1, _EXPN_C2, _EXPN_C3 = _EXPN_C
+_EXP_SHIFT = 6755399441055744.0  # 1.5 * 2**52: adding it rounds to an integer, kept in the low bits
+_EXP_SHIFT_BITS = 0x4338000000000000  # its bit pattern
+#: 2^(w / 4096) below this ``w`` is returned as 2^-1009, at or above the upper one as inf
+EXPN_LOW = -1009.0 * _EXP_N
+EXPN_HIGH = 1023.0 * _EXP_N
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _exp_tail(a: float, r: float, c1: float, c2: float, c3: float) -> float:
+    """``2^(k/4096) (1 + p(r))`` with ``k`` the integer held in the low bits of
+    ``a = k + _EXP_SHIFT`` and ``p(r) = c1 r + c2 r^2 + c3 r^3`` (``exp - 1`` of the
+    remainder, two operations deep). The power of two is the table entry with ``k >> 12``
+    added to its exponent field."""
+    k = _bits(a) - _EXP_SHIFT_BITS
+    t = _from_bits(_EXP_TABLE_BITS[k & (_EXP_N - 1)] + ((k >> _EXP_BITS) << 52))
+    return _fma(t, _fma(r * r, _fma(r, c3, c2), c1 * r), t)
+
+
+@intrinsic
 def _pow2(typingctx, m):
     """``2.0 ** m`` for an int64 ``m`` in ``-1022 .. 1023`` (the exponent bits, bitcast)."""
     sig = types.float64(types.int64)
@@ -103,12 +199,12 @@ _EXP_TABLE = np.array([2.0 ** (j / 64) for j in range(64)])  # 2^(j/64), correct
 _EXP_INV = 92.33248261689366  # 64 / ln 2
 _EXP_HI = 0.010830424696223417  # ln 2 / 64 to 36 bits: k * _EXP_HI is exact
 _EXP_LO = 2.572804622327669e-14  # the rest of ln 2 / 64
-_EXP_SHIFT = 6755399441055744.0  # 1.5 * 2**52: adding and subtracting it rounds to an integer
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _exp(x: float) -> float:
-    """``exp(x)`` within about 1 ulp for ``-700 <= x < 709.77``, inline: ``x = (64 m + j)
+    """``exp(x)`` within 1 ulp for ``-700 <= x < 709`` (its exponent clamp halves it from
+    709.09 to 709.77, where the logistic term is below 1e-308 either way), inline: ``x = (64 m + j)
     ln2 / 64 + r`` with ``|r| <= ln2 / 128``, ``exp(x) = 2^m 2^(j/64) exp(r)``, ``exp(r) - 1``
     by its Taylor series to ``r^6`` (truncation below 1e-19). Below -700 it returns
     ``exp(-700)``, above 709.77 ``inf``: for the friction level, ``1 + exp(x)`` is then 1,
@@ -125,6 +221,23 @@ def _exp(x: float) -> float:
     if x < -700.0:
         y = 9.85967654375977e-305  # exp(-700)
     return math.inf if x >= 709.77 else y
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _exp2n(w: float) -> float:
+    """``2^(w / 4096)`` (that is ``exp(w ln2 / 4096)``) within 1.02 ulp of the exact value
+    (tested) for ``EXPN_LOW <= w < EXPN_HIGH``; ``2^-1009`` below, ``inf`` above. The lumped
+    thermal state is carried in these units, so the reduction is exact and short: ``k`` the
+    nearest integer, the remainder ``w - k`` (exact), then :func:`_exp_tail` with the
+    coefficients scaled."""
+    a = w + _EXP_SHIFT
+    r = w - (a - _EXP_SHIFT)
+    y = _exp_tail(a, r, _EXPN_C1, _EXPN_C2, _EXPN_C3)
+    if _likely(w >= EXPN_LOW and w < EXPN_HIGH):  # the range tests off the exp's chain
+        return y
+    if w < EXPN_LOW:
+        return 1.8227805048890994e-304  # 2^-1009
+    return math.inf if w >= EXPN_HIGH else y  # (NaN stays NaN)
 
 
 # ---- the specialised loops' ring: the lines interleaved, the first positions mirrored --------
@@ -168,23 +281,50 @@ def _checked(out_v: np.ndarray, out_f: np.ndarray, result: int) -> int:
     return result
 
 
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _lin_in(lin: np.ndarray, line: int, buf: np.ndarray, mask: int) -> None:
+    """The caller's ring ``buf`` into slot ``line`` of the base loop's linear buffer: position
+    ``i`` holds sample ``i - (mask + 1)``, which the ring keeps at ``i``."""
+    for i in range(mask + 1):
+        lin[4 * i + line] = buf[i]
+
+
 @njit(cache=True, nogil=True, error_model="numpy")
-def _ring_back(
-    ring: np.ndarray,
+def _lin_back(
+    lin: np.ndarray,
+    p0: int,
+    done: int,
     buf_a: np.ndarray,
     buf_n: np.ndarray,
     buf_b: np.ndarray,
     mask: int,
     out_v: np.ndarray,
     out_f: np.ndarray,
-    result: int,
+    out_bridge: np.ndarray,
+    vf_on: bool,
 ) -> int:
-    """The base loop's exit: its ring (slots 0 a, 1 n, 2 b of 4) back into the caller's
-    buffers, and ``result`` checked (:func:`_checked`)."""
-    _ring_out(ring, 4, 0, buf_a, mask)
-    _ring_out(ring, 4, 1, buf_n, mask)
-    _ring_out(ring, 4, 2, buf_b, mask)
-    return _checked(out_v, out_f, result)
+    """The base loop's exit after ``done`` samples: positions ``p0 .. p0 + mask`` of its
+    linear buffer (samples ``done - mask - 1 .. done - 1``, slots 0 a, 1 n, 2 b of 4) back
+    into the caller's rings, and ``done`` checked (:func:`_checked`). Without the ``v`` and
+    ``f`` records (``vf_on`` false) the check reads the bridge force and the lines' last
+    ``mask + 1`` samples instead: a non-finite ``v`` or ``f`` is a non-finite outgoing wave,
+    which stays non-finite and reaches the bridge ``n_to_bridge`` samples later (and is still
+    in the lines at the end if the run stops first)."""
+    for i in range(mask + 1):
+        j = (done + i) & mask  # sample done - (mask + 1) + i lives at this ring index
+        q = 4 * (p0 + i)
+        buf_a[j] = lin[q]
+        buf_n[j] = lin[q + 1]
+        buf_b[j] = lin[q + 2]
+    if vf_on:
+        return _checked(out_v, out_f, done)
+    if not _all_finite(out_bridge, done):
+        return STATUS_NONFINITE
+    for i in range(mask + 1):  # slots 0-2 (slot 3 of each position is unused, unset)
+        q = 4 * (p0 + i)
+        if not (math.isfinite(lin[q]) and math.isfinite(lin[q + 1]) and math.isfinite(lin[q + 2])):
+            return STATUS_NONFINITE
+    return done
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -300,7 +440,10 @@ def _run_full(
     record, min_stop_helmholtz_sample, stop_periods_other]``. ``reals`` (float64):
     ``[b0_bridge, a1_bridge, b0_nut, a1_nut, zt, b0_tb, a1_tb, b0_tn, a1_tn, a_allpass,
     growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol]``.
-    ``thermal_mode``: 0 none, 1 the thermal law, 2 thermal
+    ``record``: 0 nothing, 1 every output, 2 the bridge force (the base loop then leaves
+    ``out_v``, ``out_f`` and ``out_stuck`` untouched; the other loops record everything as
+    for 1, so those must be full length either way). ``thermal_mode``: 0 none, 1 the thermal
+    law, 2 thermal
     scaling of a curve law. ``hair_mode``: 0 none, 1 massless spring-dashpot, 2 with mass.
     Buffers are zeroed by the caller (string at rest). Returns the number of samples simulated,
     or ``STATUS_NONFINITE`` if the state became non-finite.
@@ -392,11 +535,14 @@ def _run_full(
     decay0 = heat_decay[0] if n_modes >= 1 else 0.0
     gain0 = heat_gain[0] if n_modes >= 1 else 0.0
     # lumped: the exponent z = (T - t_soft) / width is a state of its own (the thermal
-    # feedback loop, heat -> z -> mu -> slip -> heat, then skips the temperature)
-    z0c = (ambient - t_soft) * t_inv_width
-    z_heat = ((ambient + heat0) - t_soft) * t_inv_width
+    # feedback loop, heat -> z -> mu -> slip -> heat, then skips the temperature), carried
+    # with thermal scaling in units of ln 2 / 4096, so that exp(z) is _exp2n's short
+    # reduction (the thermal law keeps z and _exp bit for bit: its motion is chaotic)
+    w_inv_width = _EXPN_INV / tparams[3] if thermal_mode == 2 else t_inv_width
+    z0c = (ambient - t_soft) * w_inv_width
+    z_heat = ((ambient + heat0) - t_soft) * w_inv_width
     zc = z0c * (1.0 - decay0)
-    gw = gain0 * t_inv_width
+    gw = gain0 * w_inv_width
 
     # online slip bookkeeping for early stopping
     es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
@@ -447,7 +593,12 @@ def _run_full(
             else:
                 for i in range(n_modes):
                     temp += heat_state[i]
-            u = 1.0 / (1.0 + _exp(z_heat if n_modes == 1 else (temp - t_soft) * t_inv_width))
+            if n_modes == 1:  # the scaled state's exp, or (the thermal law) the old one
+                e_z = _exp2n(z_heat) if thermal_mode == 2 else _exp(z_heat)
+            else:
+                e_z = _exp((temp - t_soft) * t_inv_width)
+            e1 = 1.0 + e_z
+            u = 1.0 / e1
             if thermal_mode == 1:
                 mu_thermal = t_mu_hot + t_dmu * u
             else:
@@ -498,28 +649,35 @@ def _run_full(
                 # largest root D = s/2 - b/2 of D + k mu(D) = ax (hyperbolic_root, spelled
                 # out; a NaN s means no root); f y_eff = sign (ax - D) as k mu(D) = ax - D
                 if thermal_mode == 2:
-                    # k = kk (s_hot + s_dmu / e1), spread out: one division, off the solve
+                    # k = kk (s_hot + s_dmu u), u = 1/e1, spread out; the quadratic times e1
+                    # (p = b e1, its discriminant e1^2 disc): no wait for the division
                     ks = kk * s_hot
                     kd = kk * s_dmu
-                    b = _fma(kd * hyp_d, u, (hyp_v - ax) + ks * hyp_d)
-                    disc = _fma(b, b, -_fma(kd * hyp_sv4, u, hyp_v4 * (ks * hyp_s - ax)))
+                    p = _fma((hyp_v - ax) + ks * hyp_d, e1, kd * hyp_d)
+                    disc = _fma(p, p, -(_fma(hyp_v4 * (ks * hyp_s - ax), e1, kd * hyp_sv4) * e1))
+                    s = math.sqrt(disc)  # NaN: no root
+                    if s > p:
+                        slipping = True
+                        hu = 0.5 * u  # 1 / (2 e1)
+                        sp = s - p  # 2 D e1
+                        # k mu(D) = ax - D in [0, the static level] (0 without bow force)
+                        m = _clamp(_fma(sp, -hu, ax), kk * hyp_smax)
+                        fy = math.copysign(m, x0)
+                        if fb > 0.0:
+                            ikk = 1.0 / kk
+                            dd = sp * hu  # D
+                            q_heat = (m * dd) * ikk  # mu(D) scale D = (ax - D) D / kk
+                            q_za = ((gw * ikk) * hu) * sp  # the exponent's input waits for m alone
+                            q_zb = m
                 else:
                     b = (hyp_v + k * hyp_d) - ax
-                    disc = b * b - hyp_v4 * (k * hyp_s - ax)
-                s = math.sqrt(disc)
-                if s > b:
-                    slipping = True
-                    hb = 0.5 * b
-                    hs = 0.5 * s
-                    # k mu(D) = ax - D in [0, the static level] (exactly 0 without bow force)
-                    m = min(max((ax + hb) - hs, 0.0), kk * hyp_smax)
-                    fy = math.copysign(m, x0)
-                    if thermal_mode == 2 and fb > 0.0:
-                        ikk = 1.0 / kk
-                        md = m * (hs - hb)  # (ax - D) D
-                        q_heat = md * ikk  # mu(D) scale D = (ax - D) D / kk
-                        q_za = gw * ikk
-                        q_zb = md
+                    s = math.sqrt(b * b - hyp_v4 * (k * hyp_s - ax))  # NaN: no root
+                    if s > b:
+                        slipping = True
+                        # k mu(D) = ax - D = (ax + b/2) - s/2 in [0, the static level] (exactly 0
+                        # without bow force); s/2 is exact, so one fma rounds it as (ax + hb) - hs
+                        m = _clamp(_fma(s, -0.5, ax + 0.5 * b), kk * hyp_smax)
+                        fy = math.copysign(m, x0)
             else:
                 d = slip_root(code, fparams, k, ax)
                 if d > 0.0:
@@ -578,7 +736,7 @@ def _run_full(
             return STATUS_NONFINITE
 
         # 4. outputs
-        if record == 1:
+        if record >= 1:
             out_bridge[ut] = z0 * (a - rb)
             out_v[ut] = v
             out_f[ut] = f
@@ -625,6 +783,7 @@ def _tt_loop(
     out_temp: np.ndarray,
     out_hair: np.ndarray,
     torsion_on: bool,
+    spec: int,
 ) -> int:
     """:func:`_run_full` for torsion and thermal friction (law or effect) with the hyperbolic
     or the thermal law: no hair, no contact growth, no dispersion, recording on; the same
@@ -649,8 +808,9 @@ def _tt_loop(
     n_tb = ints[1]
     m_b = ints[2]
     m_n = ints[3]
-    code = ints[4]
-    thermal_mode = ints[5]
+    # the copy's compile-time family (TT_*); TT_GENERIC reads it from ints at run time
+    code = ints[4] if spec == TT_GENERIC else (THERMAL if spec == TT_LAW else HYPERBOLIC)
+    thermal_mode = ints[5] if spec == TT_GENERIC else (spec - 1 if spec > TT_TORSION else 0)
     m_tb = ints[7]
     m_tn = ints[8]
     stop_periods = ints[12]
@@ -703,15 +863,19 @@ def _tt_loop(
     s_hot = t_mu_hot * inv_mu_amb
     s_dmu = t_dmu * inv_mu_amb
     n_modes = heat_decay.shape[0]
+    lumped = n_modes == 1 if spec == TT_GENERIC else spec > TT_TORSION  # one heat state
     heat0 = heat_state[0] if n_modes >= 1 else 0.0
     decay0 = heat_decay[0] if n_modes >= 1 else 0.0
     gain0 = heat_gain[0] if n_modes >= 1 else 0.0
     # lumped: the exponent z = (T - t_soft) / width is a state of its own (the thermal
-    # feedback loop, heat -> z -> mu -> slip -> heat, then skips the temperature)
-    z0c = (ambient - t_soft) * t_inv_width
-    z_heat = ((ambient + heat0) - t_soft) * t_inv_width
+    # feedback loop, heat -> z -> mu -> slip -> heat, then skips the temperature), carried
+    # with thermal scaling in units of ln 2 / 4096, so that exp(z) is _exp2n's short
+    # reduction (the thermal law keeps z and _exp bit for bit: its motion is chaotic)
+    w_inv_width = _EXPN_INV / tparams[3] if thermal_mode == 2 else t_inv_width
+    z0c = (ambient - t_soft) * w_inv_width
+    z_heat = ((ambient + heat0) - t_soft) * w_inv_width
     zc = z0c * (1.0 - decay0)
-    gw = gain0 * t_inv_width
+    gw = gain0 * w_inv_width
 
     es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
     es[11] = -1.0
@@ -736,7 +900,7 @@ def _tt_loop(
         lb_glob = s_hot if s_dmu >= 0.0 else -math.inf
     adaptive = (  # with the lumped heat decaying while sticking
         thermal_mode > 0
-        and n_modes == 1
+        and lumped
         and t_dmu >= 0.0
         and t_inv_width > 0.0
         and 0.0 <= decay0 <= 1.0
@@ -795,7 +959,7 @@ def _tt_loop(
         # contact temperature
         temp = ambient
         if thermal_mode > 0:
-            if n_modes == 1:
+            if lumped:
                 temp += heat0
             else:
                 for i in range(n_modes):
@@ -812,8 +976,15 @@ def _tt_loop(
         if slip_dir != 0 or ax > c_lb * fb:  # else sticking whatever mu(T) is
             scale = 1.0
             mu_thermal = 0.0
+            u = 0.0
+            e1 = 1.0
             if thermal_mode > 0:
-                u = 1.0 / (1.0 + _exp(z_heat if n_modes == 1 else (temp - t_soft) * t_inv_width))
+                if lumped:  # the scaled state's exp, or (the thermal law) the old one
+                    e_z = _exp2n(z_heat) if thermal_mode == 2 else _exp(z_heat)
+                else:
+                    e_z = _exp((temp - t_soft) * t_inv_width)
+                e1 = 1.0 + e_z
+                u = 1.0 / e1
                 if thermal_mode == 1:
                     mu_thermal = t_mu_hot + t_dmu * u
                     level = mu_thermal
@@ -843,28 +1014,39 @@ def _tt_loop(
                         q_zb = q_heat
                 else:
                     if thermal_mode == 2:
-                        # k = kk (s_hot + s_dmu / e1), spread out: one division, off the solve
+                        # k = kk (s_hot + s_dmu u), u = 1/e1, spread out; the quadratic times e1
+                        # (p = b e1, its discriminant e1^2 disc): no wait for the division
                         ks = kk * s_hot
                         kd = kk * s_dmu
-                        b = _fma(kd * hyp_d, u, (hyp_v - ax) + ks * hyp_d)
-                        disc = _fma(b, b, -_fma(kd * hyp_sv4, u, hyp_v4 * (ks * hyp_s - ax)))
+                        p = _fma((hyp_v - ax) + ks * hyp_d, e1, kd * hyp_d)
+                        disc = _fma(
+                            p, p, -(_fma(hyp_v4 * (ks * hyp_s - ax), e1, kd * hyp_sv4) * e1)
+                        )
+                        s = math.sqrt(disc)  # NaN: no root
+                        if s > p:
+                            slipping = True
+                            hu = 0.5 * u  # 1 / (2 e1)
+                            sp = s - p  # 2 D e1
+                            # k mu(D) = ax - D in [0, the static level] (0 without bow force)
+                            m = _clamp(_fma(sp, -hu, ax), kk * hyp_smax)
+                            fy = math.copysign(m, x0)
+                            if fb > 0.0:
+                                ikk = 1.0 / kk
+                                dd = sp * hu  # D
+                                q_heat = (m * dd) * ikk  # mu(D) scale D = (ax - D) D / kk
+                                q_za = (
+                                    (gw * ikk) * hu
+                                ) * sp  # the exponent's input waits for m alone
+                                q_zb = m
                     else:
                         b = (hyp_v + k * hyp_d) - ax
-                        disc = b * b - hyp_v4 * (k * hyp_s - ax)
-                    s = math.sqrt(disc)
-                    if s > b:
-                        slipping = True
-                        hb = 0.5 * b
-                        hs = 0.5 * s
-                        # k mu(D) = ax - D in [0, the static level] (exactly 0 without bow force)
-                        m = min(max((ax + hb) - hs, 0.0), kk * hyp_smax)
-                        fy = math.copysign(m, x0)
-                        if thermal_mode == 2 and fb > 0.0:
-                            ikk = 1.0 / kk
-                            md = m * (hs - hb)  # (ax - D) D
-                            q_heat = md * ikk  # mu(D) scale D = (ax - D) D / kk
-                            q_za = gw * ikk
-                            q_zb = md
+                        s = math.sqrt(b * b - hyp_v4 * (k * hyp_s - ax))  # NaN: no root
+                        if s > b:
+                            slipping = True
+                            # k mu(D) = ax - D = (ax + b/2) - s/2 in [0, the static level] (0
+                            # without bow force); s/2 is exact: one fma rounds as (ax + hb) - hs
+                            m = _clamp(_fma(s, -0.5, ax + 0.5 * b), kk * hyp_smax)
+                            fy = math.copysign(m, x0)
         if slipping:
             if es_on and slip_dir == 0:  # stick -> slip transition
                 _es_slip(es, t, period, stop_tol)
@@ -877,7 +1059,7 @@ def _tt_loop(
         # heat input: |f dv| / F (the heat capacity scales with F)
         if thermal_mode > 0 and fb > 0.0:
             q = q_heat
-            if n_modes == 1:  # lumped: the state stays in a register
+            if lumped:  # the state stays in a register
                 heat0 = heat0 * decay0 + gain0 * q
                 z_heat = _fma(q_za, q_zb, z_heat * decay0 + zc)
             else:
@@ -923,7 +1105,7 @@ def _tt_loop(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _run_tt(
+def _tt_torsion(
     bow_speed: np.ndarray,
     bow_force: np.ndarray,
     z0: float,
@@ -951,37 +1133,131 @@ def _run_tt(
     out_temp: np.ndarray,
     out_hair: np.ndarray,
 ) -> int:
-    """:func:`_tt_loop`, compiled with torsion and without."""
-    if ints[6] == 1:
-        return _tt_loop(
-            bow_speed,
-            bow_force,
-            z0,
-            ints,
-            reals,
-            h_bridge,
-            h_nut,
-            h_tb,
-            h_tn,
-            fparams,
-            tparams,
-            heat_decay,
-            heat_gain,
-            buf_a,
-            buf_b,
-            buf_n,
-            buf_tb,
-            buf_tn,
-            heat_state,
-            ap_state,
-            out_bridge,
-            out_v,
-            out_f,
-            out_stuck,
-            out_temp,
-            out_hair,
-            True,
-        )
+    """:func:`_tt_loop` for torsion alone (the hyperbolic law)."""
+    return _tt_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
+        True,
+        TT_TORSION,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tt_law_torsion(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+) -> int:
+    """:func:`_tt_loop` for the thermal law (lumped heat) with torsion."""
+    return _tt_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
+        True,
+        TT_LAW,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tt_law(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+) -> int:
+    """:func:`_tt_loop` for the thermal law (lumped heat)."""
     return _tt_loop(
         bow_speed,
         bow_force,
@@ -1010,6 +1286,403 @@ def _run_tt(
         out_temp,
         out_hair,
         False,
+        TT_LAW,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tt_scaling_torsion(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+) -> int:
+    """:func:`_tt_loop` for thermal scaling (lumped heat) with torsion."""
+    return _tt_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
+        True,
+        TT_SCALING,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tt_scaling(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+) -> int:
+    """:func:`_tt_loop` for thermal scaling (lumped heat)."""
+    return _tt_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
+        False,
+        TT_SCALING,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _tt_generic(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+) -> int:
+    """:func:`_tt_loop` with the family read from ``ints`` (diffusion heat)."""
+    return _tt_loop(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
+        ints[6] == 1,
+        TT_GENERIC,
+    )
+
+
+@njit(cache=True, nogil=True, error_model="numpy")
+def _run_tt(
+    bow_speed: np.ndarray,
+    bow_force: np.ndarray,
+    z0: float,
+    ints: np.ndarray,
+    reals: np.ndarray,
+    h_bridge: np.ndarray,
+    h_nut: np.ndarray,
+    h_tb: np.ndarray,
+    h_tn: np.ndarray,
+    fparams: np.ndarray,
+    tparams: np.ndarray,
+    heat_decay: np.ndarray,
+    heat_gain: np.ndarray,
+    buf_a: np.ndarray,
+    buf_b: np.ndarray,
+    buf_n: np.ndarray,
+    buf_tb: np.ndarray,
+    buf_tn: np.ndarray,
+    heat_state: np.ndarray,
+    ap_state: np.ndarray,
+    out_bridge: np.ndarray,
+    out_v: np.ndarray,
+    out_f: np.ndarray,
+    out_stuck: np.ndarray,
+    out_temp: np.ndarray,
+    out_hair: np.ndarray,
+) -> int:
+    """:func:`_tt_loop`, compiled for each family (each copy a function of its own): torsion
+    alone; the thermal law and thermal scaling with the lumped heat model, each with torsion
+    and without; and one copy that reads the family from ``ints`` at run time (the diffusion
+    heat model)."""
+    torsion = ints[6] == 1
+    if heat_decay.shape[0] == 1 or ints[5] == 0:
+        if ints[5] == 0 and torsion:
+            return _tt_torsion(
+                bow_speed,
+                bow_force,
+                z0,
+                ints,
+                reals,
+                h_bridge,
+                h_nut,
+                h_tb,
+                h_tn,
+                fparams,
+                tparams,
+                heat_decay,
+                heat_gain,
+                buf_a,
+                buf_b,
+                buf_n,
+                buf_tb,
+                buf_tn,
+                heat_state,
+                ap_state,
+                out_bridge,
+                out_v,
+                out_f,
+                out_stuck,
+                out_temp,
+                out_hair,
+            )
+        if ints[5] == 1 and ints[4] == THERMAL:
+            if torsion:
+                return _tt_law_torsion(
+                    bow_speed,
+                    bow_force,
+                    z0,
+                    ints,
+                    reals,
+                    h_bridge,
+                    h_nut,
+                    h_tb,
+                    h_tn,
+                    fparams,
+                    tparams,
+                    heat_decay,
+                    heat_gain,
+                    buf_a,
+                    buf_b,
+                    buf_n,
+                    buf_tb,
+                    buf_tn,
+                    heat_state,
+                    ap_state,
+                    out_bridge,
+                    out_v,
+                    out_f,
+                    out_stuck,
+                    out_temp,
+                    out_hair,
+                )
+            return _tt_law(
+                bow_speed,
+                bow_force,
+                z0,
+                ints,
+                reals,
+                h_bridge,
+                h_nut,
+                h_tb,
+                h_tn,
+                fparams,
+                tparams,
+                heat_decay,
+                heat_gain,
+                buf_a,
+                buf_b,
+                buf_n,
+                buf_tb,
+                buf_tn,
+                heat_state,
+                ap_state,
+                out_bridge,
+                out_v,
+                out_f,
+                out_stuck,
+                out_temp,
+                out_hair,
+            )
+        if ints[5] == 2 and ints[4] == HYPERBOLIC:
+            if torsion:
+                return _tt_scaling_torsion(
+                    bow_speed,
+                    bow_force,
+                    z0,
+                    ints,
+                    reals,
+                    h_bridge,
+                    h_nut,
+                    h_tb,
+                    h_tn,
+                    fparams,
+                    tparams,
+                    heat_decay,
+                    heat_gain,
+                    buf_a,
+                    buf_b,
+                    buf_n,
+                    buf_tb,
+                    buf_tn,
+                    heat_state,
+                    ap_state,
+                    out_bridge,
+                    out_v,
+                    out_f,
+                    out_stuck,
+                    out_temp,
+                    out_hair,
+                )
+            return _tt_scaling(
+                bow_speed,
+                bow_force,
+                z0,
+                ints,
+                reals,
+                h_bridge,
+                h_nut,
+                h_tb,
+                h_tn,
+                fparams,
+                tparams,
+                heat_decay,
+                heat_gain,
+                buf_a,
+                buf_b,
+                buf_n,
+                buf_tb,
+                buf_tn,
+                heat_state,
+                ap_state,
+                out_bridge,
+                out_v,
+                out_f,
+                out_stuck,
+                out_temp,
+                out_hair,
+            )
+    return _tt_generic(
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        out_hair,
     )
 
 
@@ -1031,16 +1704,20 @@ def _base_loop(
     out_f: np.ndarray,
     out_stuck: np.ndarray,
     es_on: bool,
+    vf_on: bool,
 ) -> int:
     """The base model's loop (the hyperbolic law, no effect, recording on): :func:`_run_full`
     with every effect branch removed, the same arithmetic in the same order (so bit-identical
     results: the factors that are exactly 1 there are left out here), and no loop-invariant
     flag tests left in the loop (``es_on``, early stopping, is a compile-time constant of the
-    two copies :func:`_run_base` inlines).
+    copies :func:`_run_base` inlines; so is ``vf_on``, whether ``v``, ``f`` and the stick/slip
+    state are stored: record mode 2 keeps the bridge force alone, for sweeps and diagnosis).
 
-    The three lines live interleaved in one mirrored ring (:func:`_ring_in`), so each
-    Lagrange read is one index computation and four loads at fixed offsets; the finiteness
-    of ``v`` and ``f`` is tested on the recorded outputs at the end (:func:`_checked`)."""
+    The three lines live interleaved in one linear buffer (:func:`_lin_in`), a chunk of
+    ``4 (mask + 1)`` samples at a time behind the ``mask + 1`` samples before it (copied to
+    its front after each chunk), so each Lagrange read is one index without a wrap and four
+    loads at fixed offsets, and each write needs no mirror; the finiteness of ``v`` and ``f``
+    is tested on the recorded outputs at the end (:func:`_checked`)."""
     n_total = bow_speed.shape[0]
     mask = ints[0]
     n_tb = ints[1]
@@ -1074,76 +1751,100 @@ def _base_loop(
     hyp_v = fparams[2]
     hyp_v4 = 4.0 * hyp_v
 
-    # interleaved mirrored ring: position i of line L at ring[i * 4 + L] (L: 0 a, 1 n, 2 b)
-    ring = np.empty((mask + 4) * 4)
-    _ring_in(ring, 4, 0, buf_a, mask)
-    _ring_in(ring, 4, 1, buf_n, mask)
-    _ring_in(ring, 4, 2, buf_b, mask)
-    mask4 = mask * 4
-    size4 = mask4 + 4
+    # the lines interleaved in one linear buffer, chunk by chunk: position p of line L at
+    # lin[4 p + L] (L: 0 a, 1 n, 2 b); positions 0 .. h-1 hold the h samples before the chunk,
+    # sample t of the chunk starting at t0 sits at position h + t - t0 (no wrap in the loop)
+    h = mask + 1
+    chunk = 4 * h
+    lin = np.empty(4 * (h + chunk))
+    _lin_in(lin, 0, buf_a, mask)
+    _lin_in(lin, 1, buf_n, mask)
+    _lin_in(lin, 2, buf_b, mask)
     off_b = 4 * (m_b + 2)
     off_n = 4 * (m_n + 2)
     off_a = 4 * n_tb
 
-    for t in range(n_total):
-        vb = bow_speed[_u(t)]
-        fb = bow_force[_u(t)]
-        t4 = 4 * t
-        ib = (t4 - off_b) & mask4
-        xb = ring[_u(ib + 14)]
-        wb_r = (hb3 * ring[_u(ib + 2)] + hb2 * ring[_u(ib + 6)]) + hb1 * ring[_u(ib + 10)]
-        wb = wb_r + hb0 * xb
-        i_n = (t4 - off_n) & mask4
-        x_n = (
-            (hn3 * ring[_u(i_n + 1)] + hn2 * ring[_u(i_n + 5)]) + hn1 * ring[_u(i_n + 9)]
-        ) + hn0 * ring[_u(i_n + 13)]
-        wn = nb0_n * x_n + a1_n * wn
-        vh = wb + wn
+    t0 = 0
+    while True:
+        t1 = min(t0 + chunk, n_total)
+        qoff = 4 * (h - t0)  # sample t at position t + h - t0
+        for t in range(t0, t1):
+            ut = _u(t)
+            vb = bow_speed[ut]
+            fb = bow_force[ut]
+            q = 4 * t + qoff
+            ib = q - off_b
+            xb = lin[_u(ib + 14)]
+            wb_r = (hb3 * lin[_u(ib + 2)] + hb2 * lin[_u(ib + 6)]) + hb1 * lin[_u(ib + 10)]
+            wb = wb_r + hb0 * xb
+            i_n = q - off_n
+            x_n = (
+                (hn3 * lin[_u(i_n + 1)] + hn2 * lin[_u(i_n + 5)]) + hn1 * lin[_u(i_n + 9)]
+            ) + hn0 * lin[_u(i_n + 13)]
+            wn = nb0_n * x_n + a1_n * wn
+            vh = wb + wn
 
-        x0 = ((vb - wn) - wb_r) - hb0 * xb
-        ax = abs(x0)
-        direction = 1 if x0 >= 0.0 else -1
-        # sticking (slip_dir 0) or about to cross the contact velocity: stick if it can
-        go_slip = True
-        if direction != slip_dir:
-            go_slip = ax > mu_s_y * fb
-        fy = x0
-        slipping = False
-        if go_slip:
-            kk = y_str * fb
-            b = (hyp_v + kk * hyp_d) - ax
-            s = math.sqrt(b * b - hyp_v4 * (kk * hyp_s - ax))  # NaN: no root
-            if s > b:
-                slipping = True
-                # sign (ax - D), |.| in [0, the static level] (exactly 0 without bow force)
-                fy = math.copysign(min(max((ax + 0.5 * b) - 0.5 * s, 0.0), kk * hyp_s), x0)
-        if slipping:
-            if es_on and slip_dir == 0:  # stick -> slip transition
-                _es_slip(es, t, period, stop_tol)
-            slip_dir = direction
-        else:
-            slip_dir = 0
-        f = fy * inv_y
-        v = vh + fy
+            x0 = ((vb - wn) - wb_r) - hb0 * xb
+            ax = abs(x0)
+            direction = 1 if x0 >= 0.0 else -1
+            # sticking (slip_dir 0) or about to cross the contact velocity: stick if it can
+            go_slip = True
+            if direction != slip_dir:
+                go_slip = ax > mu_s_y * fb
+            fy = x0
+            slipping = False
+            if go_slip:
+                kk = y_str * fb
+                b = (hyp_v + kk * hyp_d) - ax
+                s = math.sqrt(b * b - hyp_v4 * (kk * hyp_s - ax))  # NaN: no root
+                if s > b:
+                    slipping = True
+                    # sign (ax - D), |.| in [0, the static level] (exactly 0 without bow
+                    # force); (ax + b/2) - s/2 with s/2 exact, so one fma rounds it alike
+                    m = _clamp(_fma(s, -0.5, ax + 0.5 * b), kk * hyp_s)
+                    fy = math.copysign(m, x0)
+            if slipping:
+                if es_on and slip_dir == 0:  # stick -> slip transition
+                    _es_slip(es, t, period, stop_tol)
+                slip_dir = direction
+            else:
+                slip_dir = 0
+            f = fy * inv_y
+            v = vh + fy
 
-        iw = t4 & mask4
-        un = wb + fy
-        ring[_u(iw)] = wn + fy
-        ring[_u(iw + 1)] = un
-        a = ring[_u((t4 - off_a) & mask4)]
-        rb = nb0_b * a + a1_b * rb
-        ring[_u(iw + 2)] = rb
-        if iw < 12:  # the first three positions are mirrored past the end
-            ring[_u(iw + size4 + 1)] = un
-            ring[_u(iw + size4 + 2)] = rb
-        ut = _u(t)
-        out_bridge[ut] = z0 * (a - rb)
-        out_v[ut] = v
-        out_f[ut] = f
-        out_stuck[ut] = 1 if slip_dir == 0 else 0
-        if es_on and _es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period):
-            return _ring_back(ring, buf_a, buf_n, buf_b, mask, out_v, out_f, t + 1)
-    return _ring_back(ring, buf_a, buf_n, buf_b, mask, out_v, out_f, n_total)
+            un = wb + fy
+            lin[_u(q)] = wn + fy
+            lin[_u(q + 1)] = un
+            a = lin[_u(q - off_a)]
+            rb = nb0_b * a + a1_b * rb
+            lin[_u(q + 2)] = rb
+            out_bridge[ut] = z0 * (a - rb)
+            if vf_on:
+                out_v[ut] = v
+                out_f[ut] = f
+                out_stuck[ut] = 1 if slip_dir == 0 else 0
+            if es_on and _es_stop(es, t, stop_periods, stop_other, min_stop, min_stop_h, period):
+                return _lin_back(
+                    lin,
+                    t + 1 - t0,
+                    t + 1,
+                    buf_a,
+                    buf_n,
+                    buf_b,
+                    mask,
+                    out_v,
+                    out_f,
+                    out_bridge,
+                    vf_on,
+                )
+        if t1 >= n_total:
+            return _lin_back(
+                lin, t1 - t0, t1, buf_a, buf_n, buf_b, mask, out_v, out_f, out_bridge, vf_on
+            )
+        src = 4 * (t1 - t0)  # the chunk's last h positions become the next one's history
+        for i in range(4 * h):
+            lin[_u(i)] = lin[_u(src + i)]
+        t0 = t1
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -1164,8 +1865,30 @@ def _run_base(
     out_f: np.ndarray,
     out_stuck: np.ndarray,
 ) -> int:
-    """:func:`_base_loop`, compiled once with early stopping and once without."""
-    if ints[12] > 0:
+    """:func:`_base_loop`, compiled with and without early stopping, and with and without
+    the ``v``, ``f`` and stick/slip records (record mode 2 leaves them out)."""
+    es_on = ints[12] > 0
+    if ints[14] == 2:
+        if es_on:
+            return _base_loop(
+                bow_speed,
+                bow_force,
+                z0,
+                ints,
+                reals,
+                h_bridge,
+                h_nut,
+                fparams,
+                buf_a,
+                buf_b,
+                buf_n,
+                out_bridge,
+                out_v,
+                out_f,
+                out_stuck,
+                True,
+                False,
+            )
         return _base_loop(
             bow_speed,
             bow_force,
@@ -1182,6 +1905,27 @@ def _run_base(
             out_v,
             out_f,
             out_stuck,
+            False,
+            False,
+        )
+    if es_on:
+        return _base_loop(
+            bow_speed,
+            bow_force,
+            z0,
+            ints,
+            reals,
+            h_bridge,
+            h_nut,
+            fparams,
+            buf_a,
+            buf_b,
+            buf_n,
+            out_bridge,
+            out_v,
+            out_f,
+            out_stuck,
+            True,
             True,
         )
     return _base_loop(
@@ -1201,6 +1945,7 @@ def _run_base(
         out_f,
         out_stuck,
         False,
+        True,
     )
 
 
@@ -1240,7 +1985,10 @@ def run_msw(
     record, min_stop_helmholtz_sample, stop_periods_other]``. ``reals`` (float64):
     ``[b0_bridge, a1_bridge, b0_nut, a1_nut, zt, b0_tb, a1_tb, b0_tn, a1_tn, a_allpass,
     growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol]``.
-    ``thermal_mode``: 0 none, 1 the thermal law, 2 thermal
+    ``record``: 0 nothing, 1 every output, 2 the bridge force (the base loop then leaves
+    ``out_v``, ``out_f`` and ``out_stuck`` untouched; the other loops record everything as
+    for 1, so those must be full length either way). ``thermal_mode``: 0 none, 1 the thermal
+    law, 2 thermal
     scaling of a curve law. ``hair_mode``: 0 none, 1 massless spring-dashpot, 2 with mass.
     Buffers are zeroed by the caller (string at rest). Returns the number of samples simulated,
     or ``STATUS_NONFINITE`` if the state became non-finite.
@@ -1253,7 +2001,7 @@ def run_msw(
     ``STATUS_NONFINITE`` from every loop (the specialised ones find it in the recorded ``v``
     and ``f`` at the end, the general one at the sample).
     """
-    if ints[14] != 1:  # not recording: the specialised loops test the recorded outputs
+    if ints[14] == 0:  # not recording: the specialised loops test the recorded outputs
         return _run_full(
             bow_speed,
             bow_force,
