@@ -140,6 +140,36 @@ def test_features_ignore_offset_gain_and_delay(helmholtz_run):
     assert run_components(ref, scaled)["steady_shape"] < 0.02
 
 
+@pytest.mark.parametrize("cutoff_hz", [3500.0, 6000.0])
+def test_a_known_or_profiled_sensor_rolloff_is_seen_in_the_steady_shape(helmholtz_run, cutoff_hz):
+    from playmap.diagnose.residual import (
+        ResidualConfig,
+        component_matrix,
+        extract_features,
+        sensor_shape_distances,
+    )
+    from playmap.sensor import lowpass
+
+    x = helmholtz_run
+    sim = extract_features(x, FS_HZ, F0_HZ, BETA, 1.1)
+    recorded = extract_features(lowpass(x, FS_HZ, cutoff_hz, order=2), FS_HZ, F0_HZ, BETA, 1.1)
+    # the roll-off (its phase above all) bends the slip corner of the recording
+    as_simulated = component_matrix([recorded], [sim], f0_hz=F0_HZ)[0, 0]
+    assert as_simulated > 0.05
+    known = ResidualConfig(sensor_cutoff_hz=cutoff_hz)
+    through = component_matrix([recorded], [sim], known, F0_HZ)[0, 0]
+    assert through < 0.2 * as_simulated
+    wrong = ResidualConfig(sensor_cutoff_hz=2.0 * cutoff_hz)
+    assert component_matrix([recorded], [sim], wrong, F0_HZ)[0, 0] > through
+    # profiled over a grid: the cutoff is found again
+    grid = ResidualConfig(sensor_cutoffs_harmonics=tuple(np.geomspace(8.0, 96.0, 41)))
+    fitted_hz, dist = sensor_shape_distances([recorded], [sim], F0_HZ, grid)
+    assert fitted_hz == pytest.approx(cutoff_hz, rel=0.1)
+    assert dist[0] < 0.2 * as_simulated
+    flat_hz, flat = sensor_shape_distances([sim], [sim], F0_HZ, grid)  # nothing to profile
+    assert flat_hz == math.inf and flat[0] < 1e-6
+
+
 def test_residual_components_are_capped_and_combined():
     from playmap.diagnose.residual import COMPONENTS, ResidualConfig, run_losses, weight_vector
 
@@ -169,6 +199,27 @@ def test_bad_session_is_refused_before_any_simulation(tmp_path, monkeypatch):
     assert not (tmp_path / "r.json").exists()
 
 
+@pytest.mark.parametrize(
+    ("table", "rule"),
+    [("cutoff_hz = -5000.0", "cutoff_hz must be"), ("cutoff_hz = 5000.0\norder = 0", "order must")],
+)
+def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypatch, table, rule):
+    import playmap.diagnose.calibrate as cal
+    from playmap.diagnose import diagnose
+
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    toml = folder / "instrument.toml"
+    toml.write_text(toml.read_text() + f"\n[sensor]\n{table}\n")
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated before validating the session")
+
+    monkeypatch.setattr(cal, "simulate_features", boom)
+    with pytest.raises(InputError, match=rf"instrument\.toml: \[sensor\] {rule}"):
+        diagnose(folder, tmp_path / "r.json", workers=0)
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_cli_refuses_a_bad_session_with_exit_code_2(tmp_path):
     from typer.testing import CliRunner
 
@@ -182,6 +233,58 @@ def test_cli_refuses_a_bad_session_with_exit_code_2(tmp_path):
     assert result.exit_code == 2
     assert "force_n" in result.output
     assert not (tmp_path / "r.json").exists()
+
+
+def _result(effect: str, losses) -> object:
+    from playmap.config import SimConfig
+    from playmap.diagnose.search import CandidateResult
+
+    losses = np.asarray(losses, dtype=float)
+    return CandidateResult(
+        effect=effect,
+        params={},
+        base_params={},
+        error_after=float(losses.mean()),
+        error_fit=float(losses.mean()),
+        error_train=float(losses.mean()),
+        improvement=0.0,
+        improvement_se=0.0,
+        run_losses=losses,
+        components=np.zeros((losses.size, 6)),
+        config=SimConfig(),
+        evaluations=0,
+    )
+
+
+def test_decision_names_the_best_and_the_candidates_it_cannot_be_told_from():
+    import dataclasses as dc
+
+    from playmap.diagnose.search import NoiseSpread, _bootstrap_se, decide
+
+    rng = np.random.default_rng(3)
+    base = 0.3 + 0.02 * rng.standard_normal(24)
+    noise = NoiseSpread(0.005, 2e-3, (), np.zeros(24))
+
+    def scored(effect, losses):
+        r = _result(effect, losses)
+        d = base - r.run_losses
+        return dc.replace(r, improvement=float(d.mean()), improvement_se=_bootstrap_se(d, 0))
+
+    clear = scored("torsion", base - 0.10 + 0.01 * rng.standard_normal(24))
+    twin = scored("bow_hair_compliance", clear.run_losses + 0.002 * rng.standard_normal(24))
+    weak = scored("thermal", base - 0.02 + 0.01 * rng.standard_normal(24))
+    worse = scored("bending_stiffness", base + 0.01)
+
+    verdict = decide([weak, clear, worse], noise)
+    assert verdict.best_effect == "torsion" and verdict.indistinguishable == ()
+    assert verdict.ranking[0] == "torsion" and verdict.ranking[-1] == "bending_stiffness"
+    both = decide([clear, twin, weak], noise)
+    assert both.best_effect in ("torsion", "bow_hair_compliance")
+    assert set(both.indistinguishable) == {"torsion", "bow_hair_compliance"} - {both.best_effect}
+    assert "not distinguishable" in both.reason
+    # nothing clears the spread expected from noise: none
+    tiny = scored("contact_growth", base - 0.002 + 0.03 * rng.standard_normal(24))
+    assert decide([tiny, worse], noise).best_effect == "none"
 
 
 def test_folds_span_the_session():

@@ -34,6 +34,7 @@ from playmap.diagnose.residual import (
     ResidualConfig,
     component_means,
     extract_features,
+    sensor_shape_distances,
 )
 from playmap.diagnose.search import CANDIDATES, decide, estimate_noise, make_folds, run_search
 
@@ -124,6 +125,30 @@ def improved_sweep_toml(
     return header + dumps_toml(data)
 
 
+def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
+    """``rcfg`` with the sensor of ``instrument.toml``'s ``[sensor]`` table, if it has one:
+    ``cutoff_hz`` (the -3 dB frequency of the sensor's roll-off, Hz) and ``order`` (of a
+    Butterworth low-pass, default 2). A residual config that names a sensor wins."""
+    import dataclasses
+
+    from playmap.errors import InputError
+
+    table = session.instrument.get("sensor", {})
+    if rcfg.sensor_cutoff_hz is not None or not isinstance(table, dict) or not table:
+        return rcfg
+    where = str(Path(session.path) / "instrument.toml")
+    cutoff = table.get("cutoff_hz")
+    order = table.get("order", 2)
+    if cutoff is None:
+        return rcfg
+    ok = isinstance(cutoff, int | float) and not isinstance(cutoff, bool)
+    if not ok or not (math.isfinite(cutoff) and cutoff > 0):
+        raise InputError(where, "[sensor] cutoff_hz must be a finite number > 0 (Hz)")
+    if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 8:
+        raise InputError(where, "[sensor] order must be an integer from 1 to 8")
+    return dataclasses.replace(rcfg, sensor_cutoff_hz=float(cutoff), sensor_order=order)
+
+
 def diagnose(
     session_path: str | Path,
     report_path: str | Path,
@@ -183,6 +208,7 @@ def diagnose(
     fcfg = features or FeatureConfig()
     rcfg = residual or ResidualConfig()
     session = read_session(session_path)  # refuses a bad session before any work
+    rcfg = _with_known_sensor(rcfg, session)
     report_path = Path(report_path)
     n = len(session.runs)
     say(f"[1/7] read {n} runs from {session.path}")
@@ -356,6 +382,14 @@ def diagnose(
                     session.f0_hz,
                 )
             )
+        # the sensor the simulated steady shapes were seen through (known, profiled or flat)
+        sensor_hz: dict[str, float | None] = {}
+        for label, key, cfg in (
+            ("before", ("calibrated",), cal.config),
+            ("after", ("reported-after",), after_config),
+        ):
+            hz, _ = sensor_shape_distances(measured, ev.features_of(key, cfg), session.f0_hz, rcfg)
+            sensor_hz[label] = None if math.isinf(hz) else round(hz, 1)
         lap("report", t0)
 
     timings["total"] = round(time.perf_counter() - t_start, 3)
@@ -437,6 +471,8 @@ def diagnose(
             "budget": budget,
             "run_simulations": ev.simulations,
             "ranking": list(decision.ranking),
+            "indistinguishable_from_best": list(decision.indistinguishable),
+            "sensor_rolloff_hz": sensor_hz,
         },
         traces=traces,
     )

@@ -204,7 +204,7 @@ def simulate_features(
     out: list[tuple[int, RunFeatures | None]] = []
     for index, spec in items:
         try:
-            run = simulate(dataclasses.replace(config, gesture=spec.gesture()))
+            run = simulate(dataclasses.replace(config, gesture=spec.gesture()), record="bridge")
             feats: RunFeatures | None = extract_features(
                 run.bridge_force_n, run.sample_rate_hz, f0_hz, spec.beta, spec.force_n, fcfg
             )
@@ -312,7 +312,7 @@ class Evaluator:
         """Component distances, float (len(runs), len(COMPONENTS)), of one model."""
         self.prefetch([(key, config)], runs)
         sims = [self._cache[(key, i)] for i in runs]
-        return component_matrix([self.measured[i] for i in runs], sims, self.residual)
+        return component_matrix([self.measured[i] for i in runs], sims, self.residual, self.f0_hz)
 
     def features_of(self, key: Any, config: SimConfig) -> list[RunFeatures | None]:
         """Simulated features of every run for one model."""

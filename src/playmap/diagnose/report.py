@@ -184,6 +184,14 @@ class Report:
                     f"{r['component']} ({r['before']:.3f} → {r['after']:.3f})" for r in self.removed
                 ),
             ]
+        rolloff = self.settings.get("sensor_rolloff_hz", {})
+        if rolloff:
+            lines += [
+                "",
+                "Sensor roll-off profiled out of the steady shapes (Butterworth, order "
+                f"{self.weights.get('sensor_rolloff', {}).get('order', '?')}; none = flat): "
+                + ", ".join(f"{k} {_fmt(v) if v else 'none'} Hz" for k, v in rolloff.items()),
+            ]
         lines += [
             "",
             f"Noise spread: {self.noise.get('method', '')}",

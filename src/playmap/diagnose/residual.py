@@ -45,6 +45,7 @@ __all__ = [
     "extract_features",
     "run_components",
     "run_losses",
+    "sensor_shape_distances",
     "weight_vector",
 ]
 
@@ -405,6 +406,14 @@ class ResidualConfig:
     first_slip_level_scale: float = 0.15
     first_slip_drop_scale: float = 0.2
     pre_helmholtz_scale: float = 12.0
+    #: the sensor's roll-off (see :func:`sensor_shape_distances`): a known Butterworth
+    #: low-pass of ``sensor_order`` at ``sensor_cutoff_hz`` (``instrument.toml``'s
+    #: ``[sensor]``) applied to every simulated steady shape, or, with
+    #: ``sensor_cutoffs_harmonics`` (multiples of f0; off by default), profiled over those
+    #: cutoffs and a flat sensor
+    sensor_cutoff_hz: float | None = None
+    sensor_cutoffs_harmonics: tuple[float, ...] = ()
+    sensor_order: int = 2
 
     reasons: Mapping[str, str] = field(
         default_factory=lambda: {
@@ -441,6 +450,16 @@ class ResidualConfig:
                 "regime": 1.0,
             },
             "reasons": dict(self.reasons),
+            "sensor_rolloff": {
+                "order": self.sensor_order,
+                "cutoff_hz": self.sensor_cutoff_hz,
+                "profiled_cutoffs_harmonics": list(self.sensor_cutoffs_harmonics),
+                "reason": "a sensor's roll-off bends the slip corner (its phase as much as its "
+                "gain) as much as the effects sought; a known sensor ([sensor] cutoff_hz in "
+                "instrument.toml) is applied to the simulated steady shapes. An unknown one "
+                "is not fitted by default: profiled freely, it let the base model mimic bow-"
+                "hair compliance and thermal friction (docs/design/residual-metric.md)",
+            },
         }
 
 
@@ -511,18 +530,88 @@ def run_components(
     }
 
 
+def _butterworth(x: np.ndarray, order: int) -> np.ndarray:
+    """Analog Butterworth low-pass response at ``x = f / f_c`` (complex, unit gain at DC)."""
+    k = np.arange(1, order + 1)
+    poles = np.exp(1j * np.pi * (2 * k + order - 1) / (2 * order))
+    s = 1j * np.asarray(x, dtype=np.float64)[..., None]
+    return np.prod(-poles / (s - poles), axis=-1)
+
+
+def sensor_shape_distances(
+    measured: Sequence[RunFeatures],
+    simulated: Sequence[RunFeatures | None],
+    f0_hz: float,
+    config: ResidualConfig | None = None,
+) -> tuple[float, np.ndarray]:
+    """``steady_shape`` distances with the simulated shapes seen through the sensor.
+
+    A recording's steady waveform has passed through its sensor, whose low-pass (its phase
+    as much as its gain) changes the slip corner about as much as the effects sought. The
+    simulated period averages are passed through an analog Butterworth low-pass of
+    ``config.sensor_order`` (in the frequency domain: harmonic k of a shape sits at
+    ``k / period_s``): at ``config.sensor_cutoff_hz`` when the sensor is known; else, when
+    ``config.sensor_cutoffs_harmonics`` is given, at each of those cutoffs (x f0) and through
+    a flat sensor, keeping the one cutoff for the session with the least mean distance over
+    the runs where the component applies (a nuisance parameter profiled out of every model's
+    score alike); else flat.
+
+    Returns ``(cutoff_hz, distances)``: ``inf`` for a flat sensor; distances capped and
+    scaled like :func:`run_components`' ``steady_shape``, NaN where it does not apply.
+    """
+    cfg = config or ResidualConfig()
+    if cfg.sensor_cutoff_hz is not None:
+        cutoffs_hz = np.array([float(cfg.sensor_cutoff_hz)])
+    else:
+        cutoffs_hz = np.array([math.inf, *(c * f0_hz for c in cfg.sensor_cutoffs_harmonics)])
+    dist = np.full(len(measured), np.nan)
+    pairs = [
+        (i, m, s)
+        for i, (m, s) in enumerate(zip(measured, simulated, strict=True))
+        if s is not None and m.regime == 1 and s.regime == 1 and m.shape.size and s.shape.size
+    ]
+    if not pairs:
+        return float(cutoffs_hz[0]) if cutoffs_hz.size == 1 else math.inf, dist
+    rows = [i for i, _, _ in pairs]
+    n_points = pairs[0][1].shape.size
+    if any(m.shape.size != n_points or s.shape.size != n_points for _, m, s in pairs):
+        for i, m, s in pairs:  # mixed feature settings: compared as simulated
+            dist[i] = min(1.0, _shape_distance(m.shape, s.shape) / cfg.shape_scale)
+        return math.inf, dist
+    a = np.fft.rfft(np.array([m.shape for _, m, _ in pairs]), axis=1)
+    b = np.fft.rfft(np.array([s.shape for _, _, s in pairs]), axis=1)
+    period = np.array([s.period_s for _, _, s in pairs])
+    x = np.arange(a.shape[1])[None, None, :] / (period[None, :, None] * cutoffs_hz[:, None, None])
+    bf = b[None] * _butterworth(x, cfg.sensor_order)  # (cutoffs, runs, harmonics)
+    rms = np.sqrt(np.mean(np.fft.irfft(bf, n_points, axis=2) ** 2, axis=2))
+    cc = np.fft.irfft(a[None] * np.conj(bf), n_points, axis=2) / n_points
+    best = np.max(cc, axis=2) / np.where(rms > 0, rms, np.inf)
+    d = np.minimum(1.0, np.sqrt(np.maximum(0.0, 2.0 - 2.0 * best)) / cfg.shape_scale)
+    j = int(np.argmin(d.mean(axis=1)))  # the first (flat) on ties
+    dist[rows] = d[j]
+    return float(cutoffs_hz[j]), dist
+
+
 def component_matrix(
     measured: Sequence[RunFeatures],
     simulated: Sequence[RunFeatures | None],
     config: ResidualConfig | None = None,
+    f0_hz: float | None = None,
 ) -> np.ndarray:
     """Component distances, float (n_runs, len(COMPONENTS)); NaN where a component does not
-    apply to a run; a failed simulation (None) scores 1 on every component."""
+    apply to a run; a failed simulation (None) scores 1 on every component.
+
+    With ``f0_hz`` the simulated steady shapes are seen through the sensor of ``config``
+    (:func:`sensor_shape_distances`); without it they are compared as simulated."""
     out = np.ones((len(measured), len(COMPONENTS)))
     for i, (m, s) in enumerate(zip(measured, simulated, strict=True)):
         if s is not None:
             comp = run_components(m, s, config)
             out[i] = [comp[c] for c in COMPONENTS]
+    cfg = config or ResidualConfig()
+    if f0_hz is not None and (cfg.sensor_cutoff_hz is not None or cfg.sensor_cutoffs_harmonics):
+        _, shape = sensor_shape_distances(measured, simulated, f0_hz, cfg)
+        out[:, COMPONENTS.index("steady_shape")] = shape
     return out
 
 

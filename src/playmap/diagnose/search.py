@@ -480,12 +480,19 @@ def estimate_noise(
 
 @dataclass(frozen=True)
 class Decision:
-    """The verdict: ``best_effect`` (or ``none``), the threshold and why."""
+    """The verdict: ``best_effect`` (or ``none``), the threshold and why.
+
+    ``indistinguishable``: other candidates that also clear the threshold and that the
+    session cannot tell from the best (their per-run held-out losses are not worse by more
+    than ``sigmas`` bootstrap standard errors of the paired difference): the runs support
+    them about as well, so the user should know the verdict is one of a group.
+    """
 
     best_effect: str
     threshold: float
     reason: str
     ranking: tuple[str, ...]
+    indistinguishable: tuple[str, ...] = ()
 
 
 #: Improvements below this (on the 0..1 error scale) are never called significant.
@@ -522,7 +529,20 @@ def decide(
             f"{best.improvement_se:.4f}, {sigmas:g} x sqrt2 x perturbation sd "
             f"{noise.perturbation_sd:.4f}, floor {min_improvement:g}))"
         )
-        return Decision(best.effect, threshold, reason, ranking)
+        close = []
+        for other in results:
+            if other is best or other.improvement <= threshold:
+                continue
+            gap = other.run_losses - best.run_losses  # positive: the best fits that run better
+            if float(np.mean(gap)) <= sigmas * _bootstrap_se(gap, 0):
+                close.append(other.effect)
+        if close:
+            reason += (
+                "; not distinguishable from "
+                + ", ".join(close)
+                + f" (held-out per-run losses within {sigmas:g} paired bootstrap SE)"
+            )
+        return Decision(best.effect, threshold, reason, ranking, tuple(close))
     reason = (
         f"the largest held-out improvement ({best.effect}, {best.improvement:.4f}) does not "
         f"exceed the spread expected from noise and sensitive dependence ({threshold:.4f})"

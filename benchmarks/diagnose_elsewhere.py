@@ -1,0 +1,182 @@
+"""``playmap diagnose`` on sessions from a different generator: does the verdict carry over?
+
+The issue's acceptance asks that the diagnosis still names the dominant missing effect, and
+cuts the combined error by at least half, on recordings made elsewhere. This benchmark is
+the nearest stand-in the project can make for itself: sessions written by a generator whose
+physics and measurement chain differ from the model's in every way the model does not fit:
+
+- friction: the Smith-Woodhouse *exponential* curve (the model fits a hyperbolic one);
+- discretisation: simulated at 88.2 kHz and resampled to 44.1 kHz (the model runs at 44.1);
+- losses: Q 350 for the first partial and 90 at 2 kHz (the model assumes 500 and 120);
+- sensor: 2nd-order roll-off at 4.5 kHz, 35 dB SNR, a negative DC offset, 2 % hum;
+- effect parameters off the model's defaults (torsion: impedance ratio 5, speed ratio 4.5,
+  Q 30; hair 2e4 N/m; contact growth 0.4; thermal cooling time 8 ms).
+
+16 runs (4 forces x 4 accelerations, cello D, beta 0.0899, 0.1 m/s, 0.3 s) like the test
+sessions. Prints one JSON line per session (verdict, errors before and after, the
+threshold, every candidate's held-out error) and a last line with the summary. Slow: about
+a minute or two per session on 2 cores.
+
+    .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
+        [--seed 1] [--workers 2] [--keep DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+#: The generator's base physics (dotted config paths), unlike the model's.
+GENERATOR: dict[str, Any] = {
+    "simulation.sample_rate_hz": 88200.0,
+    "friction.law": "exponential",
+    "string.q_first": 350.0,
+    "string.q_ref": 90.0,
+}
+#: Each hidden effect, with parameters off the model's defaults.
+EFFECTS: dict[str, dict[str, Any]] = {
+    "none": {},
+    "torsion": {
+        "effects.torsion.enabled": True,
+        "effects.torsion.impedance_ratio": 5.0,
+        "effects.torsion.speed_ratio": 4.5,
+        "effects.torsion.q": 30.0,
+    },
+    "thermal": {"effects.thermal.enabled": True, "effects.thermal.cooling_time_s": 8e-3},
+    "contact_growth": {
+        "effects.contact_growth.enabled": True,
+        "effects.contact_growth.growth": 0.4,
+    },
+    "bow_hair_compliance": {
+        "effects.bow_hair_compliance.enabled": True,
+        "effects.bow_hair_compliance.stiffness_n_m": 2e4,
+    },
+}
+FORCES_N = (0.3, 0.45, 0.7, 1.1)
+ACCELS_M_S2 = (0.5, 1.0, 2.0, 4.0)
+BETA = 0.0899
+BOW_SPEED_M_S = 0.1
+DURATION_S = 0.3
+
+
+def _config(overrides: dict[str, Any]) -> Any:
+    from playmap.config import SimConfig, build
+
+    data = SimConfig().to_dict()
+    for dotted, value in overrides.items():
+        node = data
+        *parents, last = dotted.split(".")
+        for part in parents:
+            node = node[part]
+        node[last] = value
+    return build(SimConfig, data)
+
+
+def write_session(root: Path, effect: str, seed: int) -> Path:
+    """A 16-run session of the other generator with ``effect`` hidden in it."""
+    from playmap.sensor import SensorModel, apply_sensor
+    from playmap.simulate import simulate
+    from playmap.testing import write_session as write
+
+    truth = _config({**GENERATOR, **EFFECTS[effect]})
+    sensor = SensorModel(
+        sample_rate_hz=44100.0,
+        cutoff_hz=4500.0,
+        snr_db=35.0,
+        dc_offset=-0.02,
+        hum_rms_ratio=0.02,
+    )
+    rng = np.random.default_rng(seed)
+    runs = []
+    for i, (force, accel) in enumerate((f, a) for f in FORCES_N for a in ACCELS_M_S2):
+        gesture = dataclasses.replace(
+            truth.gesture,
+            force_n=force,
+            accel_m_s2=accel,
+            bow_speed_m_s=BOW_SPEED_M_S,
+            beta=BETA,
+            duration_s=DURATION_S,
+        )
+        run = simulate(dataclasses.replace(truth, gesture=gesture))
+        x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor, rng)
+        runs.append(
+            {
+                "run_id": f"take{i:02d}",
+                "force_n": force,
+                "beta": BETA,
+                "bow_speed_m_s": BOW_SPEED_M_S,
+                "accel_m_s2": accel,
+                "samples": x,
+                "format": "wavf32",
+            }
+        )
+    return write(root, runs, name="session", sample_rate_hz=rate, duration_s=DURATION_S)
+
+
+def diagnose_one(root: Path, effect: str, seed: int, workers: int) -> dict[str, Any]:
+    from playmap.diagnose import diagnose
+
+    t0 = time.perf_counter()
+    folder = write_session(root / effect, effect, seed)
+    diagnose(folder, root / effect / "out" / "report.json", workers=workers, progress=False)
+    data = json.loads((root / effect / "out" / "report.json").read_text())
+    before, after = data["error_before"], data["error_after"]
+    return {
+        "hidden": effect,
+        "named": data["best_effect"],
+        "correct": data["best_effect"] == effect,
+        "error_before": round(before, 4),
+        "error_after": round(after, 4),
+        "error_ratio": round(after / before, 3) if before > 0 else None,
+        "threshold": round(data["noise"]["threshold"], 4),
+        "candidates": {c["effect"]: round(c["error_after"], 4) for c in data["candidates"]},
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--effects", default=",".join(EFFECTS))
+    parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--keep", type=Path, default=None, help="keep the sessions here")
+    args = parser.parse_args(argv)
+    effects = [e for e in args.effects.split(",") if e]
+    unknown = sorted(set(effects) - set(EFFECTS))
+    if unknown:
+        print(f"--effects: unknown {unknown}; choose from {list(EFFECTS)}", file=sys.stderr)
+        return 2
+    root = args.keep or Path(tempfile.mkdtemp(prefix="playmap-elsewhere-"))
+    results = []
+    try:
+        for effect in effects:
+            res = diagnose_one(root, effect, args.seed, args.workers)
+            results.append(res)
+            print(json.dumps(res), flush=True)
+    finally:
+        if args.keep is None:
+            shutil.rmtree(root, ignore_errors=True)
+    halved = [r for r in results if r["hidden"] != "none" and r["correct"]]
+    summary = {
+        "named_correctly": sum(r["correct"] for r in results),
+        "sessions": len(results),
+        "error_halved": sum(
+            1 for r in halved if r["error_ratio"] is not None and r["error_ratio"] <= 0.5
+        ),
+        "seed": args.seed,
+    }
+    print(json.dumps(summary), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
