@@ -755,36 +755,7 @@ def _run_full(
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _tt_loop(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-    torsion_on: bool,
-    spec: int,
-) -> int:
+def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
     """:func:`_run_full` for torsion and thermal friction (law or effect) with the hyperbolic
     or the thermal law: no hair, no contact growth, no dispersion, recording on; the same
     arithmetic in the same order (identical results) with those branches and their state out
@@ -803,6 +774,35 @@ def _tt_loop(
     sticking, less a 1e-9 margin for rounding) decides most sticking samples alone. The
     samples so decided are exactly those the full loop decides as sticking.
     """
+    (
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        h_tb,
+        h_tn,
+        fparams,
+        tparams,
+        heat_decay,
+        heat_gain,
+        buf_a,
+        buf_b,
+        buf_n,
+        buf_tb,
+        buf_tn,
+        heat_state,
+        _ap_state,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+        out_temp,
+        _out_hair,
+    ) = args  # the arguments of run_msw, in its order (one tuple: see _run_tt)
+
     n_total = bow_speed.shape[0]
     mask = ints[0]
     n_tb = ints[1]
@@ -1105,607 +1105,69 @@ def _tt_loop(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _tt_torsion(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _tt_torsion(args: tuple) -> int:
     """:func:`_tt_loop` for torsion alone (the hyperbolic law)."""
-    return _tt_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-        True,
-        TT_TORSION,
-    )
+    return _tt_loop(args, True, TT_TORSION)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _tt_law_torsion(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _tt_law_torsion(args: tuple) -> int:
     """:func:`_tt_loop` for the thermal law (lumped heat) with torsion."""
-    return _tt_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-        True,
-        TT_LAW,
-    )
+    return _tt_loop(args, True, TT_LAW)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _tt_law(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _tt_law(args: tuple) -> int:
     """:func:`_tt_loop` for the thermal law (lumped heat)."""
-    return _tt_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-        False,
-        TT_LAW,
-    )
+    return _tt_loop(args, False, TT_LAW)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _tt_scaling_torsion(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _tt_scaling_torsion(args: tuple) -> int:
     """:func:`_tt_loop` for thermal scaling (lumped heat) with torsion."""
-    return _tt_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-        True,
-        TT_SCALING,
-    )
+    return _tt_loop(args, True, TT_SCALING)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _tt_scaling(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _tt_scaling(args: tuple) -> int:
     """:func:`_tt_loop` for thermal scaling (lumped heat)."""
-    return _tt_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-        False,
-        TT_SCALING,
-    )
+    return _tt_loop(args, False, TT_SCALING)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _tt_generic(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _tt_generic(args: tuple) -> int:
     """:func:`_tt_loop` with the family read from ``ints`` (diffusion heat)."""
-    return _tt_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-        ints[6] == 1,
-        TT_GENERIC,
-    )
+    return _tt_loop(args, args[3][6] == 1, TT_GENERIC)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _run_tt(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    h_tb: np.ndarray,
-    h_tn: np.ndarray,
-    fparams: np.ndarray,
-    tparams: np.ndarray,
-    heat_decay: np.ndarray,
-    heat_gain: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    buf_tb: np.ndarray,
-    buf_tn: np.ndarray,
-    heat_state: np.ndarray,
-    ap_state: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    out_temp: np.ndarray,
-    out_hair: np.ndarray,
-) -> int:
+def _run_tt(args: tuple) -> int:
     """:func:`_tt_loop`, compiled for each family (each copy a function of its own): torsion
     alone; the thermal law and thermal scaling with the lumped heat model, each with torsion
     and without; and one copy that reads the family from ``ints`` at run time (the diffusion
-    heat model)."""
+    heat model).
+
+    ``args`` are :func:`run_msw`'s arguments as one tuple: each family's copy is a function of
+    its own, and one tuple keeps their calls from repeating the 26 names."""
+    ints = args[3]
+    heat_decay = args[11]
     torsion = ints[6] == 1
     if heat_decay.shape[0] == 1 or ints[5] == 0:
         if ints[5] == 0 and torsion:
-            return _tt_torsion(
-                bow_speed,
-                bow_force,
-                z0,
-                ints,
-                reals,
-                h_bridge,
-                h_nut,
-                h_tb,
-                h_tn,
-                fparams,
-                tparams,
-                heat_decay,
-                heat_gain,
-                buf_a,
-                buf_b,
-                buf_n,
-                buf_tb,
-                buf_tn,
-                heat_state,
-                ap_state,
-                out_bridge,
-                out_v,
-                out_f,
-                out_stuck,
-                out_temp,
-                out_hair,
-            )
+            return _tt_torsion(args)
         if ints[5] == 1 and ints[4] == THERMAL:
             if torsion:
-                return _tt_law_torsion(
-                    bow_speed,
-                    bow_force,
-                    z0,
-                    ints,
-                    reals,
-                    h_bridge,
-                    h_nut,
-                    h_tb,
-                    h_tn,
-                    fparams,
-                    tparams,
-                    heat_decay,
-                    heat_gain,
-                    buf_a,
-                    buf_b,
-                    buf_n,
-                    buf_tb,
-                    buf_tn,
-                    heat_state,
-                    ap_state,
-                    out_bridge,
-                    out_v,
-                    out_f,
-                    out_stuck,
-                    out_temp,
-                    out_hair,
-                )
-            return _tt_law(
-                bow_speed,
-                bow_force,
-                z0,
-                ints,
-                reals,
-                h_bridge,
-                h_nut,
-                h_tb,
-                h_tn,
-                fparams,
-                tparams,
-                heat_decay,
-                heat_gain,
-                buf_a,
-                buf_b,
-                buf_n,
-                buf_tb,
-                buf_tn,
-                heat_state,
-                ap_state,
-                out_bridge,
-                out_v,
-                out_f,
-                out_stuck,
-                out_temp,
-                out_hair,
-            )
+                return _tt_law_torsion(args)
+            return _tt_law(args)
         if ints[5] == 2 and ints[4] == HYPERBOLIC:
             if torsion:
-                return _tt_scaling_torsion(
-                    bow_speed,
-                    bow_force,
-                    z0,
-                    ints,
-                    reals,
-                    h_bridge,
-                    h_nut,
-                    h_tb,
-                    h_tn,
-                    fparams,
-                    tparams,
-                    heat_decay,
-                    heat_gain,
-                    buf_a,
-                    buf_b,
-                    buf_n,
-                    buf_tb,
-                    buf_tn,
-                    heat_state,
-                    ap_state,
-                    out_bridge,
-                    out_v,
-                    out_f,
-                    out_stuck,
-                    out_temp,
-                    out_hair,
-                )
-            return _tt_scaling(
-                bow_speed,
-                bow_force,
-                z0,
-                ints,
-                reals,
-                h_bridge,
-                h_nut,
-                h_tb,
-                h_tn,
-                fparams,
-                tparams,
-                heat_decay,
-                heat_gain,
-                buf_a,
-                buf_b,
-                buf_n,
-                buf_tb,
-                buf_tn,
-                heat_state,
-                ap_state,
-                out_bridge,
-                out_v,
-                out_f,
-                out_stuck,
-                out_temp,
-                out_hair,
-            )
-    return _tt_generic(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        h_tb,
-        h_tn,
-        fparams,
-        tparams,
-        heat_decay,
-        heat_gain,
-        buf_a,
-        buf_b,
-        buf_n,
-        buf_tb,
-        buf_tn,
-        heat_state,
-        ap_state,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        out_temp,
-        out_hair,
-    )
+                return _tt_scaling_torsion(args)
+            return _tt_scaling(args)
+    return _tt_generic(args)
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _base_loop(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    fparams: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-    es_on: bool,
-    vf_on: bool,
-) -> int:
+def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
     """The base model's loop (the hyperbolic law, no effect, recording on): :func:`_run_full`
     with every effect branch removed, the same arithmetic in the same order (so bit-identical
     results: the factors that are exactly 1 there are left out here), and no loop-invariant
@@ -1718,6 +1180,24 @@ def _base_loop(
     its front after each chunk), so each Lagrange read is one index without a wrap and four
     loads at fixed offsets, and each write needs no mirror; the finiteness of ``v`` and ``f``
     is tested on the recorded outputs at the end (:func:`_checked`)."""
+    (
+        bow_speed,
+        bow_force,
+        z0,
+        ints,
+        reals,
+        h_bridge,
+        h_nut,
+        fparams,
+        buf_a,
+        buf_b,
+        buf_n,
+        out_bridge,
+        out_v,
+        out_f,
+        out_stuck,
+    ) = args  # run_msw's arguments that the base model reads, in its order
+
     n_total = bow_speed.shape[0]
     mask = ints[0]
     n_tb = ints[1]
@@ -1848,105 +1328,20 @@ def _base_loop(
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
-def _run_base(
-    bow_speed: np.ndarray,
-    bow_force: np.ndarray,
-    z0: float,
-    ints: np.ndarray,
-    reals: np.ndarray,
-    h_bridge: np.ndarray,
-    h_nut: np.ndarray,
-    fparams: np.ndarray,
-    buf_a: np.ndarray,
-    buf_b: np.ndarray,
-    buf_n: np.ndarray,
-    out_bridge: np.ndarray,
-    out_v: np.ndarray,
-    out_f: np.ndarray,
-    out_stuck: np.ndarray,
-) -> int:
+def _run_base(args: tuple) -> int:
     """:func:`_base_loop`, compiled with and without early stopping, and with and without
-    the ``v``, ``f`` and stick/slip records (record mode 2 leaves them out)."""
+    the ``v``, ``f`` and stick/slip records (record mode 2 leaves them out).
+
+    ``args``: :func:`run_msw`'s arguments that the base model reads, as one tuple."""
+    ints = args[3]
     es_on = ints[12] > 0
-    if ints[14] == 2:
+    if ints[14] == 2:  # the bridge force alone
         if es_on:
-            return _base_loop(
-                bow_speed,
-                bow_force,
-                z0,
-                ints,
-                reals,
-                h_bridge,
-                h_nut,
-                fparams,
-                buf_a,
-                buf_b,
-                buf_n,
-                out_bridge,
-                out_v,
-                out_f,
-                out_stuck,
-                True,
-                False,
-            )
-        return _base_loop(
-            bow_speed,
-            bow_force,
-            z0,
-            ints,
-            reals,
-            h_bridge,
-            h_nut,
-            fparams,
-            buf_a,
-            buf_b,
-            buf_n,
-            out_bridge,
-            out_v,
-            out_f,
-            out_stuck,
-            False,
-            False,
-        )
+            return _base_loop(args, True, False)
+        return _base_loop(args, False, False)
     if es_on:
-        return _base_loop(
-            bow_speed,
-            bow_force,
-            z0,
-            ints,
-            reals,
-            h_bridge,
-            h_nut,
-            fparams,
-            buf_a,
-            buf_b,
-            buf_n,
-            out_bridge,
-            out_v,
-            out_f,
-            out_stuck,
-            True,
-            True,
-        )
-    return _base_loop(
-        bow_speed,
-        bow_force,
-        z0,
-        ints,
-        reals,
-        h_bridge,
-        h_nut,
-        fparams,
-        buf_a,
-        buf_b,
-        buf_n,
-        out_bridge,
-        out_v,
-        out_f,
-        out_stuck,
-        False,
-        True,
-    )
+        return _base_loop(args, True, True)
+    return _base_loop(args, False, True)
 
 
 @njit(cache=True, nogil=True, error_model="numpy")
@@ -2038,21 +1433,23 @@ def run_msw(
         and (ints[10] == 0 and ints[11] == 0)
     ):
         return _run_base(
-            bow_speed,
-            bow_force,
-            z0,
-            ints,
-            reals,
-            h_bridge,
-            h_nut,
-            fparams,
-            buf_a,
-            buf_b,
-            buf_n,
-            out_bridge,
-            out_v,
-            out_f,
-            out_stuck,
+            (
+                bow_speed,
+                bow_force,
+                z0,
+                ints,
+                reals,
+                h_bridge,
+                h_nut,
+                fparams,
+                buf_a,
+                buf_b,
+                buf_n,
+                out_bridge,
+                out_v,
+                out_f,
+                out_stuck,
+            )
         )
     if (
         ints[9] == 0
@@ -2061,32 +1458,34 @@ def run_msw(
         and (ints[4] == HYPERBOLIC or ints[4] == THERMAL)
     ):
         return _run_tt(
-            bow_speed,
-            bow_force,
-            z0,
-            ints,
-            reals,
-            h_bridge,
-            h_nut,
-            h_tb,
-            h_tn,
-            fparams,
-            tparams,
-            heat_decay,
-            heat_gain,
-            buf_a,
-            buf_b,
-            buf_n,
-            buf_tb,
-            buf_tn,
-            heat_state,
-            ap_state,
-            out_bridge,
-            out_v,
-            out_f,
-            out_stuck,
-            out_temp,
-            out_hair,
+            (
+                bow_speed,
+                bow_force,
+                z0,
+                ints,
+                reals,
+                h_bridge,
+                h_nut,
+                h_tb,
+                h_tn,
+                fparams,
+                tparams,
+                heat_decay,
+                heat_gain,
+                buf_a,
+                buf_b,
+                buf_n,
+                buf_tb,
+                buf_tn,
+                heat_state,
+                ap_state,
+                out_bridge,
+                out_v,
+                out_f,
+                out_stuck,
+                out_temp,
+                out_hair,
+            )
         )
     return _run_full(
         bow_speed,
