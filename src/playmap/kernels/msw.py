@@ -1396,36 +1396,8 @@ def run_msw(
     ``STATUS_NONFINITE`` from every loop (the specialised ones find it in the recorded ``v``
     and ``f`` at the end, the general one at the sample).
     """
-    if ints[14] == 0:  # not recording: the specialised loops test the recorded outputs
-        return _run_full(
-            bow_speed,
-            bow_force,
-            z0,
-            ints,
-            reals,
-            h_bridge,
-            h_nut,
-            h_tb,
-            h_tn,
-            fparams,
-            tparams,
-            heat_decay,
-            heat_gain,
-            buf_a,
-            buf_b,
-            buf_n,
-            buf_tb,
-            buf_tn,
-            heat_state,
-            ap_state,
-            out_bridge,
-            out_v,
-            out_f,
-            out_stuck,
-            out_temp,
-            out_hair,
-        )
-    if (
+    recording = ints[14] != 0  # else only the general loop (it tests every sample)
+    if recording and (
         ints[4] == HYPERBOLIC
         and ints[5] == 0
         and ints[6] == 0
@@ -1451,7 +1423,7 @@ def run_msw(
                 out_stuck,
             )
         )
-    if (
+    if recording and (
         ints[9] == 0
         and ints[10] == 0
         and ints[11] == 0
