@@ -398,6 +398,8 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
     monkeypatch.setattr(playmap.cli.diagnose, "progress_enabled", lambda quiet: not quiet)
 
     folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(1.0, 4.0))
+    toml = folder / "instrument.toml"  # the session declares its sensor (the one it used)
+    toml.write_text(toml.read_text() + "\n[sensor]\ncutoff_hz = 6000.0\norder = 2\n")
     report = tmp_path / "out" / "r.json"
     config = tmp_path / "out" / "improved.toml"
     result = CliRunner().invoke(
@@ -434,6 +436,10 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
     for name in ("r.md", "r-waveforms.png", "r-regimes.png", "r-residuals.png"):
         assert (report.parent / name).exists(), name
     assert load_sweep_config(config).shape == (16, 8)
+    # the declared sensor was applied to the simulated steady shapes, and the report says so
+    assert data["settings"]["sensor_rolloff_hz"] == {"before": 6000.0, "after": 6000.0}
+    assert data["weights"]["sensor_rolloff"]["cutoff_hz"] == 6000.0
+    assert "Sensor roll-off applied" in (report.parent / "r.md").read_text()
 
 
 @pytest.mark.slow

@@ -382,14 +382,19 @@ def diagnose(
                     session.f0_hz,
                 )
             )
-        # the sensor the simulated steady shapes were seen through (known, profiled or flat)
-        sensor_hz: dict[str, float | None] = {}
-        for label, key, cfg in (
-            ("before", ("calibrated",), cal.config),
-            ("after", ("reported-after",), after_config),
-        ):
-            hz, _ = sensor_shape_distances(measured, ev.features_of(key, cfg), session.f0_hz, rcfg)
-            sensor_hz[label] = None if math.isinf(hz) else round(hz, 1)
+        # the sensor the simulated steady shapes were seen through (None: flat)
+        sensor_hz: dict[str, float | None] = {
+            "before": rcfg.sensor_cutoff_hz,
+            "after": rcfg.sensor_cutoff_hz,
+        }
+        if rcfg.sensor_cutoff_hz is None and rcfg.sensor_cutoffs_harmonics:  # profiled
+            for label, key, cfg in (
+                ("before", ("calibrated",), cal.config),
+                ("after", ("reported-after",), after_config),
+            ):
+                sims = ev.features_of(key, cfg)
+                hz, _ = sensor_shape_distances(measured, sims, session.f0_hz, rcfg)
+                sensor_hz[label] = None if math.isinf(hz) else round(hz, 1)
         lap("report", t0)
 
     timings["total"] = round(time.perf_counter() - t_start, 3)

@@ -185,12 +185,13 @@ class Report:
                 ),
             ]
         rolloff = self.settings.get("sensor_rolloff_hz", {})
-        if rolloff:
+        if any(v is not None for v in rolloff.values()):
+            order = self.weights.get("sensor_rolloff", {}).get("order", "?")
             lines += [
                 "",
-                "Sensor roll-off profiled out of the steady shapes (Butterworth, order "
-                f"{self.weights.get('sensor_rolloff', {}).get('order', '?')}; none = flat): "
-                + ", ".join(f"{k} {_fmt(v) if v else 'none'} Hz" for k, v in rolloff.items()),
+                f"Sensor roll-off applied to the simulated steady shapes (Butterworth, order "
+                f"{order}): "
+                + ", ".join(f"{k} {_fmt(v)} Hz" if v else f"{k} flat" for k, v in rolloff.items()),
             ]
         lines += [
             "",
