@@ -50,6 +50,7 @@ from msw_ref import FLAGS, RefKernel, build, compiler, kernel_arguments
 
 from playmap.config import load_config
 from playmap.physics.model import prepare
+from playmap.simulate import with_record
 
 VARIANTS = {
     "base": [],
@@ -68,13 +69,13 @@ VARIANTS = {
 }
 #: Variants run with another ``record`` mode of the kernel (``simulate(record="bridge")``: the
 #: bridge force only, what sweeps and ``diagnose`` record).
-RECORD = {"base_bridge_only": 2}
+RECORD = {"base_bridge_only": "bridge"}
 #: The issue's limits: playmap's base kernel within 1.3x the C loop, torsion + thermal within
 #: 2.5x the C base loop.
 TARGETS = {"base_vs_c": 1.3, "torsion_thermal_vs_c_base": 2.5}
 
 
-def workload(side: int, extra: list[str], record: int = 1) -> list[Any]:
+def workload(side: int, extra: list[str], record: str = "all") -> list[Any]:
     """Prepared inputs of the ``side`` x ``side`` force x beta workload with ``extra`` set,
     in the kernel's ``record`` mode."""
     forces = np.geomspace(0.02, 5.0, side)
@@ -86,17 +87,14 @@ def workload(side: int, extra: list[str], record: int = 1) -> list[Any]:
         "gesture.bow_speed_m_s=0.1",
         *extra,
     ]
-    cells = [
-        prepare(load_config(overrides=[*base, f"gesture.force_n={f}", f"gesture.beta={b}"]))
+    return [
+        with_record(
+            prepare(load_config(overrides=[*base, f"gesture.force_n={f}", f"gesture.beta={b}"])),
+            record,
+        )
         for f in forces
         for b in betas
     ]
-    if record != 1:
-        for i, c in enumerate(cells):
-            ints = c.ints.copy()
-            ints[14] = record
-            cells[i] = c._replace(ints=ints)
-    return cells
 
 
 def numba_call(inputs: Any, fn: Any = None) -> tuple[float, int, dict[str, np.ndarray]]:
@@ -168,7 +166,7 @@ def measure(
 ) -> tuple[dict[str, list[float]], dict[str, list[Any]]]:
     """ns/sample per pass: each variant's numba kernel (and ``candidate_<variant>``) and
     (``c_base``) the C base loop; also the prepared inputs by variant."""
-    inputs = {name: workload(side, VARIANTS[name], RECORD.get(name, 1)) for name in names}
+    inputs = {name: workload(side, VARIANTS[name], RECORD.get(name, "all")) for name in names}
     base = inputs["base"] if "base" in inputs else workload(side, [])
     kernels: dict[str, tuple[str, Any]] = {name: (name, None) for name in names}
     if candidate is not None:

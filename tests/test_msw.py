@@ -212,18 +212,17 @@ def test_bridge_only_recording_changes_nothing_it_records(extra):
         simulate(cfg, record="everything")
 
 
-@pytest.mark.parametrize("record", [1, 2])
+@pytest.mark.parametrize("record", ["all", "bridge"])
 @pytest.mark.parametrize("early_stop", ["true", "false"])
 def test_a_non_finite_state_is_reported_whatever_is_recorded(record, early_stop):
     """A NaN in a travelling wave must come back as STATUS_NONFINITE, also when v and f
     (where the specialised loops look for it) are not stored."""
     from playmap.kernels import msw
+    from playmap.simulate import with_record
 
     cfg = cello_d("gesture.force_n=1.0", "gesture.duration_s=0.3")
     inputs = prepare(cfg.replace_path("simulation.early_stop", early_stop == "true"))
-    ints = inputs.ints.copy()
-    ints[14] = record
-    inputs = inputs._replace(ints=ints)
+    inputs = with_record(inputs, record)
     clean_args, _ = kernel_arguments(inputs)
     assert msw.run_msw(*clean_args) > 0
     wave = np.zeros(64)

@@ -205,6 +205,18 @@ RECORD_MODES = {"all": 1, "bridge": 2}
 RECORD_SLOT = 14
 
 
+def with_record(inputs: KernelInputs, record: str) -> KernelInputs:
+    """``inputs`` with the kernel's recording mode set to ``record`` (a :data:`RECORD_MODES`
+    name); ValueError for an unknown one."""
+    if record not in RECORD_MODES:
+        raise ValueError(f"record must be one of {sorted(RECORD_MODES)}, not {record!r}")
+    if inputs.ints[RECORD_SLOT] == RECORD_MODES[record]:
+        return inputs
+    ints = inputs.ints.copy()
+    ints[RECORD_SLOT] = RECORD_MODES[record]
+    return inputs._replace(ints=ints)
+
+
 def simulate(config: SimConfig, *, record: str = "all") -> Run:
     """Simulate one bowing gesture with the MSW travelling-wave model.
 
@@ -229,13 +241,7 @@ def simulate(config: SimConfig, *, record: str = "all") -> Run:
     SimulationError
         If the state became non-finite (reported as a failed cell by sweeps).
     """
-    if record not in RECORD_MODES:
-        raise ValueError(f"record must be one of {sorted(RECORD_MODES)}, not {record!r}")
-    inputs = prepare(config)
-    if record != "all":
-        ints = inputs.ints.copy()
-        ints[RECORD_SLOT] = RECORD_MODES[record]
-        inputs = inputs._replace(ints=ints)
+    inputs = with_record(prepare(config), record)
     status, out = run_kernel(inputs)
     if status < 0:
         raise SimulationError(
@@ -243,15 +249,16 @@ def simulate(config: SimConfig, *, record: str = "all") -> Run:
             f"beta {config.gesture.beta:g})"
         )
     n = status
+    n_all = n if record == "all" else 0  # what only "all" records
     return Run(
         config=config,
         sample_rate_hz=inputs.sample_rate_hz,
         f0_hz=inputs.f0_hz,
         z0_kg_s=inputs.z0_kg_s,
         bridge_force_n=out["bridge"][:n],
-        bow_velocity_m_s=out["v"][:n] if record == "all" else out["v"][:0],
-        friction_force_n=out["f"][:n] if record == "all" else out["f"][:0],
-        stuck=out["stuck"][: n if record == "all" else 0].astype(bool),
+        bow_velocity_m_s=out["v"][:n_all],
+        friction_force_n=out["f"][:n_all],
+        stuck=out["stuck"][:n_all].astype(bool),
         temperature_c=out["temp"][:n] if out["temp"].size else None,
         hair_deflection_m=out["hair"][:n] if out["hair"].size else None,
         bow_speed_m_s=inputs.bow_speed_m_s[:n],

@@ -1188,15 +1188,26 @@ def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
         reals,
         h_bridge,
         h_nut,
+        _h_tb,
+        _h_tn,
         fparams,
+        _tparams,
+        _heat_decay,
+        _heat_gain,
         buf_a,
         buf_b,
         buf_n,
+        _buf_tb,
+        _buf_tn,
+        _heat_state,
+        _ap_state,
         out_bridge,
         out_v,
         out_f,
         out_stuck,
-    ) = args  # run_msw's arguments that the base model reads, in its order
+        _out_temp,
+        _out_hair,
+    ) = args  # run_msw's arguments, in its order (one tuple: see _run_tt)
 
     n_total = bow_speed.shape[0]
     mask = ints[0]
@@ -1332,7 +1343,7 @@ def _run_base(args: tuple) -> int:
     """:func:`_base_loop`, compiled with and without early stopping, and with and without
     the ``v``, ``f`` and stick/slip records (record mode 2 leaves them out).
 
-    ``args``: :func:`run_msw`'s arguments that the base model reads, as one tuple."""
+    ``args``: :func:`run_msw`'s arguments as one tuple."""
     ints = args[3]
     es_on = ints[12] > 0
     if ints[14] == 2:  # the bridge force alone
@@ -1396,70 +1407,7 @@ def run_msw(
     ``STATUS_NONFINITE`` from every loop (the specialised ones find it in the recorded ``v``
     and ``f`` at the end, the general one at the sample).
     """
-    recording = ints[14] != 0  # else only the general loop (it tests every sample)
-    if recording and (
-        ints[4] == HYPERBOLIC
-        and ints[5] == 0
-        and ints[6] == 0
-        and ints[9] == 0
-        and (ints[10] == 0 and ints[11] == 0)
-    ):
-        return _run_base(
-            (
-                bow_speed,
-                bow_force,
-                z0,
-                ints,
-                reals,
-                h_bridge,
-                h_nut,
-                fparams,
-                buf_a,
-                buf_b,
-                buf_n,
-                out_bridge,
-                out_v,
-                out_f,
-                out_stuck,
-            )
-        )
-    if recording and (
-        ints[9] == 0
-        and ints[10] == 0
-        and ints[11] == 0
-        and (ints[4] == HYPERBOLIC or ints[4] == THERMAL)
-    ):
-        return _run_tt(
-            (
-                bow_speed,
-                bow_force,
-                z0,
-                ints,
-                reals,
-                h_bridge,
-                h_nut,
-                h_tb,
-                h_tn,
-                fparams,
-                tparams,
-                heat_decay,
-                heat_gain,
-                buf_a,
-                buf_b,
-                buf_n,
-                buf_tb,
-                buf_tn,
-                heat_state,
-                ap_state,
-                out_bridge,
-                out_v,
-                out_f,
-                out_stuck,
-                out_temp,
-                out_hair,
-            )
-        )
-    return _run_full(
+    args = (
         bow_speed,
         bow_force,
         z0,
@@ -1487,3 +1435,20 @@ def run_msw(
         out_temp,
         out_hair,
     )
+    recording = ints[14] != 0  # else only the general loop (it tests every sample)
+    if recording and (
+        ints[4] == HYPERBOLIC
+        and ints[5] == 0
+        and ints[6] == 0
+        and ints[9] == 0
+        and (ints[10] == 0 and ints[11] == 0)
+    ):
+        return _run_base(args)
+    if recording and (
+        ints[9] == 0
+        and ints[10] == 0
+        and ints[11] == 0
+        and (ints[4] == HYPERBOLIC or ints[4] == THERMAL)
+    ):
+        return _run_tt(args)
+    return _run_full(*args)
