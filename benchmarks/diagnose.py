@@ -14,7 +14,6 @@ stage timings, the verdict, and the run simulations it took.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import os
 import platform
@@ -25,8 +24,6 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 #: The hidden "instrument": friction unlike the model defaults (0.8, 0.3, 0.2 m/s).
 FRICTION = {"mu_s": 1.0, "mu_d": 0.4, "v0_m_s": 0.12}
@@ -45,9 +42,8 @@ ACCELS_M_S2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6)
 def write_session(root: Path, effect: str, runs: int, duration_s: float, seed: int) -> Path:
     """The benchmark's session folder (the first ``runs`` of the force x acceleration grid)."""
     from playmap.config import SimConfig, build
-    from playmap.sensor import SensorModel, apply_sensor
-    from playmap.simulate import simulate
-    from playmap.testing import write_session as write
+    from playmap.sensor import SensorModel
+    from playmap.testing import write_simulated_session
 
     data = SimConfig().to_dict()
     data["simulation"]["sample_rate_hz"] = 44100.0
@@ -56,32 +52,17 @@ def write_session(root: Path, effect: str, runs: int, duration_s: float, seed: i
         data["effects"][name].update(values)
     truth = build(SimConfig, data)
     sensor = SensorModel(cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01)
-    rng = np.random.default_rng(seed)
     gestures = [(f, a) for f in FORCES_N for a in ACCELS_M_S2][:runs]
-    records = []
-    for i, (force, accel) in enumerate(gestures):
-        gesture = dataclasses.replace(
-            truth.gesture,
-            force_n=force,
-            accel_m_s2=accel,
-            bow_speed_m_s=0.1,
-            beta=0.0899,
-            duration_s=duration_s,
-        )
-        run = simulate(dataclasses.replace(truth, gesture=gesture))
-        x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor, rng)
-        records.append(
-            {
-                "run_id": f"take{i:02d}",
-                "force_n": force,
-                "beta": 0.0899,
-                "bow_speed_m_s": 0.1,
-                "accel_m_s2": accel,
-                "samples": x,
-                "format": "wavf32",
-            }
-        )
-    return write(root, records, name="session", sample_rate_hz=rate, duration_s=duration_s)
+    return write_simulated_session(
+        root,
+        truth,
+        gestures,
+        sensor,
+        seed=seed,
+        beta=0.0899,
+        bow_speed_m_s=0.1,
+        duration_s=duration_s,
+    )
 
 
 def main() -> None:

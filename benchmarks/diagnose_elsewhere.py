@@ -24,7 +24,6 @@ a minute or two per session on 2 cores.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import shutil
 import sys
@@ -32,8 +31,6 @@ import tempfile
 import time
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 #: The generator's base physics (dotted config paths), unlike the model's.
 GENERATOR: dict[str, Any] = {
@@ -83,9 +80,8 @@ def _config(overrides: dict[str, Any]) -> Any:
 
 def write_session(root: Path, effect: str, seed: int) -> Path:
     """A 16-run session of the other generator with ``effect`` hidden in it."""
-    from playmap.sensor import SensorModel, apply_sensor
-    from playmap.simulate import simulate
-    from playmap.testing import write_session as write
+    from playmap.sensor import SensorModel
+    from playmap.testing import write_simulated_session
 
     truth = _config({**GENERATOR, **EFFECTS[effect]})
     sensor = SensorModel(
@@ -95,31 +91,17 @@ def write_session(root: Path, effect: str, seed: int) -> Path:
         dc_offset=-0.02,
         hum_rms_ratio=0.02,
     )
-    rng = np.random.default_rng(seed)
-    runs = []
-    for i, (force, accel) in enumerate((f, a) for f in FORCES_N for a in ACCELS_M_S2):
-        gesture = dataclasses.replace(
-            truth.gesture,
-            force_n=force,
-            accel_m_s2=accel,
-            bow_speed_m_s=BOW_SPEED_M_S,
-            beta=BETA,
-            duration_s=DURATION_S,
-        )
-        run = simulate(dataclasses.replace(truth, gesture=gesture))
-        x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor, rng)
-        runs.append(
-            {
-                "run_id": f"take{i:02d}",
-                "force_n": force,
-                "beta": BETA,
-                "bow_speed_m_s": BOW_SPEED_M_S,
-                "accel_m_s2": accel,
-                "samples": x,
-                "format": "wavf32",
-            }
-        )
-    return write(root, runs, name="session", sample_rate_hz=rate, duration_s=DURATION_S)
+    gestures = [(f, a) for f in FORCES_N for a in ACCELS_M_S2]
+    return write_simulated_session(
+        root,
+        truth,
+        gestures,
+        sensor,
+        seed=seed,
+        beta=BETA,
+        bow_speed_m_s=BOW_SPEED_M_S,
+        duration_s=DURATION_S,
+    )
 
 
 def diagnose_one(root: Path, effect: str, seed: int, workers: int) -> dict[str, Any]:

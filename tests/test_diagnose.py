@@ -18,7 +18,7 @@ import pytest
 
 from playmap.config import SimConfig, build, load_sweep_config
 from playmap.errors import InputError
-from playmap.testing import write_session
+from playmap.testing import write_session, write_simulated_session
 
 F0_HZ = 146.8
 FS_HZ = 44100.0
@@ -77,35 +77,16 @@ def make_session(
     accels: tuple[float, ...] = ACCELS_M_S2,
 ) -> Path:
     """A session of the hidden ``effect``: every force x acceleration (16 runs by default)."""
-    from playmap.sensor import apply_sensor
-    from playmap.simulate import simulate
-
-    truth = _config({**FRICTION, **HIDDEN[effect]})
-    rng = np.random.default_rng(seed)
-    runs = []
-    for i, (force, accel) in enumerate((f, a) for f in forces for a in accels):
-        gesture = dataclasses.replace(
-            truth.gesture,
-            force_n=force,
-            accel_m_s2=accel,
-            bow_speed_m_s=BOW_SPEED_M_S,
-            beta=BETA,
-            duration_s=DURATION_S,
-        )
-        run = simulate(dataclasses.replace(truth, gesture=gesture))
-        x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, _sensor(), rng)
-        runs.append(
-            {
-                "run_id": f"take{i:02d}",
-                "force_n": force,
-                "beta": BETA,
-                "bow_speed_m_s": BOW_SPEED_M_S,
-                "accel_m_s2": accel,
-                "samples": x,
-                "format": "wavf32",
-            }
-        )
-    return write_session(root, runs, name="session", sample_rate_hz=rate, duration_s=DURATION_S)
+    return write_simulated_session(
+        root,
+        _config({**FRICTION, **HIDDEN[effect]}),
+        [(f, a) for f in forces for a in accels],
+        _sensor(),
+        seed=seed,
+        beta=BETA,
+        bow_speed_m_s=BOW_SPEED_M_S,
+        duration_s=DURATION_S,
+    )
 
 
 # --------------------------------------------------------------------------------------------

@@ -7,6 +7,8 @@ data from simple closed forms, so tests need no committed data files.
   double-slip transient, noise and DC offset).
 - :func:`write_wav`: mono WAV writer for 8/16/24/32-bit PCM and 32-bit float.
 - :func:`write_session`: a session folder (``runs.csv``, signals, ``instrument.toml``).
+- :func:`write_simulated_session`: a session recorded from playmap's own simulator through a
+  sensor model (the diagnosis tests' and benchmarks' "bowing machine").
 - :func:`synthetic_result_dataset` / :func:`synthetic_run_dataset`: result datasets laid out
   as ``shared/spec/results.md`` says, with regimes from Schelleng's limits.
 """
@@ -24,6 +26,9 @@ import numpy as np
 
 if TYPE_CHECKING:
     import xarray as xr
+
+    from playmap.config import SimConfig
+    from playmap.sensor import SensorModel
 
 #: Signal formats :func:`write_session` can write: suffix and sample encoding.
 SIGNAL_FORMATS = ("wav16", "wav24", "wav32", "wav8", "wavf32", "npy", "csv")
@@ -242,6 +247,59 @@ def _toml(data: Mapping[str, Any]) -> str:
         out.append(f"[{table}]")
         out.extend(f"{k} = {json.dumps(v)}" for k, v in values.items())
     return "\n".join(out) + "\n"
+
+
+def write_simulated_session(
+    root: str | Path,
+    truth: SimConfig,
+    gestures: Sequence[tuple[float, float]],
+    sensor: SensorModel,
+    *,
+    seed: int,
+    beta: float,
+    bow_speed_m_s: float,
+    duration_s: float,
+    name: str = "session",
+) -> Path:
+    """A session recorded from playmap's own simulator and returns its folder.
+
+    One run per ``(force_n, accel_m_s2)`` of ``gestures``: ``truth`` with that gesture
+    (``beta``, ``bow_speed_m_s``, ``duration_s``) simulated, passed through ``sensor`` (noise
+    and hum drawn from one generator seeded with ``seed``, run after run), written as 32-bit
+    float WAV with run ids ``take00``, ``take01``, ... Nothing in the folder says what
+    ``truth`` contains beyond the manifest's gesture columns.
+    """
+    import dataclasses
+
+    from playmap.sensor import apply_sensor
+    from playmap.simulate import simulate
+
+    rng = np.random.default_rng(seed)
+    runs = []
+    rate = float(truth.simulation.sample_rate_hz)
+    for i, (force, accel) in enumerate(gestures):
+        gesture = dataclasses.replace(
+            truth.gesture,
+            force_n=force,
+            accel_m_s2=accel,
+            bow_speed_m_s=bow_speed_m_s,
+            beta=beta,
+            duration_s=duration_s,
+        )
+        run = simulate(dataclasses.replace(truth, gesture=gesture))
+        x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor, rng)
+        runs.append(
+            {
+                "run_id": f"take{i:02d}",
+                "force_n": force,
+                "beta": beta,
+                "bow_speed_m_s": bow_speed_m_s,
+                "accel_m_s2": accel,
+                "samples": x,
+                "format": "wavf32",
+            }
+        )
+    return write_session(root, runs, name=name, sample_rate_hz=rate, duration_s=duration_s)
 
 
 # --------------------------------------------------------------------------------------------
