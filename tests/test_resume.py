@@ -86,9 +86,13 @@ def test_interrupted_sweep_resumes_to_the_same_store(tmp_path: Path) -> None:
         sweep(SMOKE, part, overrides=GRID, workers=0, cell_fn=interrupting_toy_cell)
     assert done_cells(part) == 9
     assert not xr.open_zarr(part)["done"].values.ravel()[9:].any()
+    # what a writer killed between zarr's temporary write and its rename leaves behind
+    stray = part / "regime" / "0.4f1c2d9e8b7a6f5e4d3c2b1a0f9e8d7c.partial"
+    stray.write_bytes(b"half a chunk")
 
     summary = run_sweep(SMOKE, part, overrides=GRID, workers=0, cell_fn=toy_cell)
     assert summary.cells_resumed == 9 and summary.cells_computed == 9
+    assert not stray.exists()
     assert_same_store(part, whole)
 
 

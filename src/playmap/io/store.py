@@ -158,6 +158,7 @@ class ResultStore:
                 and existing.get(schema.STORE_KIND_ATTR) == template.attrs[schema.STORE_KIND_ATTR]
             )
             if same and not overwrite:
+                _drop_unfinished_writes(path)
                 return cls(path), False
             if not overwrite:
                 old = str(existing.get("config_sha256", "?"))[:12]
@@ -288,6 +289,19 @@ def read_store_attrs(path: Path) -> dict[str, Any] | None:
             "refusing to touch it",
         )
     return attrs
+
+
+def _drop_unfinished_writes(path: Path) -> None:
+    """Remove the temporary files of chunk writes a killed writer left in the store.
+
+    zarr's local store writes each chunk to ``<chunk>.<uuid>.partial`` and renames it into
+    place; a writer killed between the two leaves that file behind. No reader uses it, but a
+    resumed store would then differ from an uninterrupted one by a stray file. Resuming runs
+    under the writer lock (:func:`writer_lock`), so no live writer can own one.
+    """
+    for tmp in path.rglob("*.partial"):
+        if tmp.is_file():
+            tmp.unlink(missing_ok=True)
 
 
 def _create(path: Path, template: Any, *, chunks: tuple[int, ...], replace: bool) -> None:
