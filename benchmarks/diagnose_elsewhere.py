@@ -15,7 +15,13 @@ physics and measurement chain differ from the model's in every way the model doe
 16 runs (4 forces x 4 accelerations, cello D, beta 0.0899, 0.1 m/s, 0.3 s) like the test
 sessions. Prints one JSON line per session (verdict, errors before and after, the
 threshold, every candidate's held-out error) and a last line with the summary. Slow: about
-a minute or two per session on 2 cores.
+two minutes per session on 2 cores.
+
+Each line also gives ``truth_error``: the session error of the generator's own model (its
+friction curve, losses and hidden effect) simulated at the diagnosis's model rate, scored
+by the same metric. Nothing in it is fitted, so it is the floor that discretisation, the
+sensor and noise leave, and ``truth_ratio = truth_error / error_before`` is the smallest
+``error_ratio`` that any model could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
         [--seed 1] [--workers 2] [--keep DIR]
@@ -104,6 +110,24 @@ def write_session(root: Path, effect: str, seed: int) -> Path:
     )
 
 
+def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
+    """The session error of the generator's own model at ``sample_rate_hz`` (no fitting)."""
+    from playmap.diagnose.calibrate import Evaluator, GestureSpec
+    from playmap.diagnose.residual import FeatureConfig, extract_features
+    from playmap.io.session import read_session
+
+    session = read_session(folder)
+    gestures, measured = [], []
+    for r in session.runs:
+        x, fs = r.load_signal()
+        measured.append(extract_features(x, fs, session.f0_hz, r.beta, r.force_n, FeatureConfig()))
+        accel = None if r.step_start else r.accel_m_s2
+        gestures.append(GestureSpec(r.force_n, r.beta, r.bow_speed_m_s, accel, x.size / fs))
+    truth = _config({**GENERATOR, **EFFECTS[effect], "simulation.sample_rate_hz": sample_rate_hz})
+    ev = Evaluator(truth, gestures, measured, session.f0_hz)
+    return float(ev.losses(("truth",), truth, range(len(gestures))).mean())
+
+
 def diagnose_one(root: Path, effect: str, seed: int, workers: int) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
@@ -112,6 +136,7 @@ def diagnose_one(root: Path, effect: str, seed: int, workers: int) -> dict[str, 
     diagnose(folder, root / effect / "out" / "report.json", workers=workers, progress=False)
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
+    floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"])
     return {
         "hidden": effect,
         "named": data["best_effect"],
@@ -120,6 +145,8 @@ def diagnose_one(root: Path, effect: str, seed: int, workers: int) -> dict[str, 
         "error_after": round(after, 4),
         "error_ratio": round(after / before, 3) if before > 0 else None,
         "threshold": round(data["noise"]["threshold"], 4),
+        "truth_error": round(floor, 4),
+        "truth_ratio": round(floor / before, 3) if before > 0 else None,
         "candidates": {c["effect"]: round(c["error_after"], 4) for c in data["candidates"]},
         "wall_s": round(time.perf_counter() - t0, 1),
     }
