@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from playmap.config import (
+    STRING_PRESETS,
     SimConfig,
     apply_overrides,
     load_config,
@@ -146,3 +147,37 @@ def test_replace_path_validates() -> None:
         sim.replace_path("gesture.force_n", -1.0)
     with pytest.raises(InputError):
         sim.replace_path("gesture.force_n", math.nan)
+
+
+@pytest.mark.parametrize("preset", sorted(STRING_PRESETS))
+def test_every_string_preset_works_on_its_defaults(preset: str) -> None:
+    """A preset alone is a valid, passive model that plays: the loss rises with frequency
+    (L0, L2 >= 0) and a step-start run in the middle of the Schelleng wedge is Helmholtz."""
+    from playmap.classify import classify_run
+    from playmap.schema import Regime
+    from playmap.simulate import simulate
+
+    config = load_config(overrides=[f"string.preset={preset}"])
+    l0, l2 = config.string.loss_coefficients()
+    assert l0 >= 0.0 and l2 >= 0.0
+    # F between Schelleng's limits for beta 0.1 at 0.1 m/s, scaled with the string's Z0
+    z0 = config.string.impedance_kg_s
+    config = load_config(
+        overrides=[
+            f"string.preset={preset}",
+            f"gesture.force_n={0.8 * z0 / 0.55}",
+            "gesture.beta=0.1",
+            "gesture.duration_s=0.3",
+        ]
+    )
+    assert classify_run(simulate(config), from_bridge_force=False).regime is Regime.helmholtz
+
+
+def test_a_q_outside_what_the_loss_model_allows_names_both_bounds() -> None:
+    with pytest.raises(InputError) as err:
+        load_config(overrides=["string.preset=violin_e", "string.q_ref=120"])
+    text = str(err.value)
+    assert text.startswith("string.q_ref")
+    assert "164.8" in text and "1517" in text  # 500 x 659.3/2000 and 500 x 2000/659.3
+    # the bound moves with the string: the cello D accepts 120
+    assert load_config(overrides=["string.q_ref=120"]).string.reference_q == 120.0

@@ -43,12 +43,25 @@ STRING_PRESETS: dict[str, dict[str, float]] = {
     "cello_d": {"f0_hz": 146.8, "z0_kg_s": 0.55, "length_m": 0.69, "tension_n": 102.6},
     # Cello G on the mdw Vienna monochord [V]; Z0 derived [D].
     "cello_g": {"f0_hz": 98.0, "z0_kg_s": 1.09, "length_m": 0.70, "tension_n": 149.74},
-    # Violin strings, Pickering / Desvages values [S], L = 0.32 m.
-    "violin_e": {"f0_hz": 659.3, "z0_kg_s": 0.17, "length_m": 0.32, "tension_n": 73.0},
+    # Violin strings, Pickering / Desvages values [S], L = 0.32 m. The E string's Q at 2 kHz is
+    # not the shared default 120: 2 kHz is its third partial, and with Q 500 for the first a
+    # loss of the form L0 + L2 (f/f0)^2 cannot fall that fast (it needs Q >= 500 f0 / 2 kHz =
+    # 165 there). 250 is chosen, not measured: the brief has no violin Q(f).
+    "violin_e": {
+        "f0_hz": 659.3,
+        "z0_kg_s": 0.17,
+        "length_m": 0.32,
+        "tension_n": 73.0,
+        "q_ref": 250.0,
+    },
     "violin_a": {"f0_hz": 440.0, "z0_kg_s": 0.20, "length_m": 0.32, "tension_n": 57.0},
     "violin_d": {"f0_hz": 293.7, "z0_kg_s": 0.30, "length_m": 0.32, "tension_n": 57.0},
     "violin_g": {"f0_hz": 196.0, "z0_kg_s": 0.35, "length_m": 0.32, "tension_n": 44.0},
 }
+
+#: Q at ``q_ref_hz`` (2 kHz) where neither the config nor the preset sets one: the cello D
+#: value that keeps the Schelleng exponents and the slip duration (docs/design/kernel.md).
+DEFAULT_Q_REF = 120.0
 
 FRICTION_LAWS = ("hyperbolic", "exponential", "tabulated", "thermal")
 SPEED_PROFILES = ("auto", "step", "constant_accel", "exponential")
@@ -99,7 +112,7 @@ class StringConfig:
     length_m: float | None = None
     tension_n: float | None = None
     q_first: float = 500.0
-    q_ref: float = 120.0
+    q_ref: float | None = None
     q_ref_hz: float = 2000.0
     bridge_loss_share: float = 0.5
 
@@ -130,11 +143,15 @@ class StringConfig:
             "string.q_ref_hz",
             "must be above the string's fundamental",
         )
+        # loss(f) = L0 + L2 (f/f0)^2 with L0, L2 >= 0 bounds Q at q_ref_hz on both sides
+        n_ref = self.q_ref_hz / self.fundamental_hz
         _require(
             l0 >= 0.0 and l2 >= 0.0,
             "string.q_ref",
-            "with q_first this gives a loss that falls with frequency or is negative; "
-            "Q at q_ref_hz must satisfy q_ref <= q_first * q_ref_hz / f0",
+            f"is {self.reference_q:g}; with q_first = {self.q_first:g} it must lie between "
+            f"q_first f0 / q_ref_hz = {self.q_first / n_ref:.4g} (a loss all rising as f^2) "
+            f"and q_first q_ref_hz / f0 = {self.q_first * n_ref:.4g} (a loss independent of "
+            "frequency)",
         )
 
     def _preset(self, name: str) -> float:
@@ -161,12 +178,19 @@ class StringConfig:
         """Tension T, N."""
         return self._preset("tension_n")
 
+    @property
+    def reference_q(self) -> float:
+        """Q at ``q_ref_hz`` (``q_ref``; unset: the preset's, else :data:`DEFAULT_Q_REF`)."""
+        if self.q_ref is not None:
+            return float(self.q_ref)
+        return float(STRING_PRESETS[self.preset].get("q_ref", DEFAULT_Q_REF))
+
     def loss_coefficients(self) -> tuple[float, float]:
         """Round-trip loss ``(L0, L2)`` in nepers, with loss(f) = L0 + L2 (f/f0)^2."""
         f0 = self.fundamental_hz
         n_ref = self.q_ref_hz / f0
         loss_1 = math.pi / self.q_first
-        loss_ref = math.pi * n_ref / self.q_ref
+        loss_ref = math.pi * n_ref / self.reference_q
         if n_ref <= 1.0:
             return (-1.0, -1.0)
         l2 = (loss_ref - loss_1) / (n_ref**2 - 1.0)
