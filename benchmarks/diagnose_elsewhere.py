@@ -13,9 +13,10 @@ physics and measurement chain differ from the model's in every way the model doe
   Q 30; hair 2e4 N/m; contact growth 0.4; thermal cooling time 8 ms).
 
 16 runs (4 forces x 4 accelerations, cello D, beta 0.0899, 0.1 m/s, 0.3 s) like the test
-sessions. Prints one JSON line per session (verdict, errors before and after, the
-threshold, every candidate's held-out error) and a last line with the summary. Slow: about
-two minutes per session on 2 cores.
+sessions; ``--runs 48`` uses the 6 x 8 grid of ``benchmarks/diagnose.py`` (still 0.3 s).
+Prints one JSON line per session (verdict, errors before and after, the threshold, every
+candidate's held-out error) and a last line with the summary. Slow: about two minutes per
+session of 16 runs on 2 cores.
 
 Each line also gives ``truth_error``: the session error of the generator's own model (its
 friction curve, losses and hidden effect) simulated at the diagnosis's model rate, scored
@@ -24,7 +25,7 @@ sensor and noise leave, and ``truth_ratio = truth_error / error_before`` is the 
 ``error_ratio`` that any model could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
-        [--seed 1] [--workers 2] [--keep DIR]
+        [--seed 1] [--workers 2] [--runs 16|48] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -66,6 +67,9 @@ EFFECTS: dict[str, dict[str, Any]] = {
 }
 FORCES_N = (0.3, 0.45, 0.7, 1.1)
 ACCELS_M_S2 = (0.5, 1.0, 2.0, 4.0)
+#: ``--runs 48``: the grid of ``benchmarks/diagnose.py`` (6 forces x 8 accelerations).
+FORCES_48_N = (0.3, 0.4, 0.55, 0.7, 0.9, 1.1)
+ACCELS_48_M_S2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6)
 BETA = 0.0899
 BOW_SPEED_M_S = 0.1
 DURATION_S = 0.3
@@ -84,8 +88,9 @@ def _config(overrides: dict[str, Any]) -> Any:
     return build(SimConfig, data)
 
 
-def write_session(root: Path, effect: str, seed: int) -> Path:
-    """A 16-run session of the other generator with ``effect`` hidden in it."""
+def write_session(root: Path, effect: str, seed: int, runs: int = 16) -> Path:
+    """A session of the other generator with ``effect`` hidden in it: 16 runs (4 forces x 4
+    accelerations) or 48 (6 x 8)."""
     from playmap.sensor import SensorModel
     from playmap.testing import write_simulated_session
 
@@ -97,7 +102,8 @@ def write_session(root: Path, effect: str, seed: int) -> Path:
         dc_offset=-0.02,
         hum_rms_ratio=0.02,
     )
-    gestures = [(f, a) for f in FORCES_N for a in ACCELS_M_S2]
+    forces, accels = (FORCES_48_N, ACCELS_48_M_S2) if runs == 48 else (FORCES_N, ACCELS_M_S2)
+    gestures = [(f, a) for f in forces for a in accels]
     return write_simulated_session(
         root,
         truth,
@@ -128,17 +134,20 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
     return float(ev.losses(("truth",), truth, range(len(gestures))).mean())
 
 
-def diagnose_one(root: Path, effect: str, seed: int, workers: int) -> dict[str, Any]:
+def diagnose_one(
+    root: Path, effect: str, seed: int, workers: int, runs: int = 16
+) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
     t0 = time.perf_counter()
-    folder = write_session(root / effect, effect, seed)
+    folder = write_session(root / effect, effect, seed, runs)
     diagnose(folder, root / effect / "out" / "report.json", workers=workers, progress=False)
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
     floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"])
     return {
         "hidden": effect,
+        "runs": runs,
         "named": data["best_effect"],
         "correct": data["best_effect"] == effect,
         "error_before": round(before, 4),
@@ -157,6 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--effects", default=",".join(EFFECTS))
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--runs", type=int, choices=(16, 48), default=16)
     parser.add_argument("--keep", type=Path, default=None, help="keep the sessions here")
     args = parser.parse_args(argv)
     effects = [e for e in args.effects.split(",") if e]
@@ -168,7 +178,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     try:
         for effect in effects:
-            res = diagnose_one(root, effect, args.seed, args.workers)
+            res = diagnose_one(root, effect, args.seed, args.workers, args.runs)
             results.append(res)
             print(json.dumps(res), flush=True)
     finally:
@@ -182,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
             1 for r in halved if r["error_ratio"] is not None and r["error_ratio"] <= 0.5
         ),
         "seed": args.seed,
+        "runs": args.runs,
     }
     print(json.dumps(summary), flush=True)
     return 0

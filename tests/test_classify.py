@@ -27,6 +27,7 @@ from playmap.classify.slips import (
     drop_signal,
     range_max,
     slips_from_stuck,
+    white_noise_sigma,
 )
 from playmap.schema import VARIABLES, Regime
 
@@ -375,3 +376,45 @@ def test_stricter_majority_changes_a_marginal_call() -> None:
     x = sawtooth(s, sizes)
     assert judge(x).regime is Regime.helmholtz
     assert judge(x, config=ClassifierConfig(pattern_fraction=1.0)).regime is not Regime.helmholtz
+
+
+@pytest.mark.parametrize("n", [0, 2, 3, 7, 64, 301, 5000, 22050])
+def test_compiled_passes_are_the_numpy_definitions_bit_for_bit(n: int) -> None:
+    """The detector's compiled O(n) passes (classify/drop_filter.py) give exactly what their
+    numpy definitions give: the step filter by cumulative sums, the per-period baseline by
+    strided medians, the noise floor from the median absolute second difference."""
+    from playmap.classify.drop_filter import block_baseline, candidate_peaks, drop_filter
+
+    rng = np.random.default_rng(n)
+    # a sawtooth (slow rise, a fall every 97 samples) with noise
+    x = 0.3 * (np.arange(n) % 97) + rng.normal(scale=0.5, size=n)
+    for w in (1, 5, 27):
+        c = np.concatenate([[0.0], np.cumsum(x)])
+        if n >= 2 * w + 1:
+            want = (c[2 * w :] - 2.0 * c[w : n - w + 1] + c[: n - 2 * w + 1]) / w
+            assert np.array_equal(drop_signal(x, w), want)
+        else:
+            assert drop_signal(x, w).size == 0
+    if n >= 3:
+        d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
+        sub = d2[:: max(1, d2.size // 4096)]
+        want = 1.4826 * float(np.median(np.abs(sub - np.median(sub)))) / np.sqrt(6.0)
+        assert white_noise_sigma(x) == want
+    block = 300
+    nb = n // block
+    if nb:
+        med = np.median(x[: nb * block].reshape(nb, block)[:, :: block // 32], axis=1)
+        want = np.concatenate([np.repeat(med, block), np.full(n - nb * block, med[-1])])
+        assert np.array_equal(block_baseline(x, block, 32), want)
+    if n >= 2 * 27 + 3:
+        raw, q, polarity, block_max = drop_filter(x, 27, block, 32)
+        d = drop_signal(x, 27)
+        assert polarity == 1  # rare large falls: not inverted
+        assert np.array_equal(raw, -d)  # positive at the falls
+        assert np.array_equal(q, raw - block_baseline(raw, block, 32))
+        nq = q.size // block
+        if nq:
+            assert np.array_equal(block_max, q[: nq * block].reshape(nq, block).max(axis=1))
+        inner = q[1:-1]
+        want = np.flatnonzero((inner > 0.5) & (inner >= q[:-2]) & (inner > q[2:])) + 1
+        assert np.array_equal(candidate_peaks(q, 0.5), want)

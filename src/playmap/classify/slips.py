@@ -23,6 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+#: Samples per period that the per-period baseline's median reads (strided), at most.
+BASELINE_POINTS = 32
+
 __all__ = [
     "DropDetection",
     "StuckSlips",
@@ -158,14 +161,9 @@ def drop_signal(x: np.ndarray, w: int) -> np.ndarray:
     triangular response peaking at ``h`` at ``k = i - w``; a ramp of slope ``s`` per sample gives
     ``s w``; a constant gives 0.
     """
-    x = np.asarray(x, dtype=np.float64)
-    if x.size < 2 * w + 1:
-        return np.empty(0)
-    c = np.empty(x.size + 1)
-    c[0] = 0.0
-    np.cumsum(x, out=c[1:])
-    mid = c[w : x.size - w + 1]
-    return (c[2 * w :] - 2.0 * mid + c[: x.size - 2 * w + 1]) / w
+    from playmap.classify.drop_filter import step_filter
+
+    return step_filter(np.ascontiguousarray(x, dtype=np.float64), int(w))
 
 
 @dataclass(frozen=True)
@@ -197,28 +195,6 @@ class DropDetection:
     drop_signal: np.ndarray
 
 
-def _block_baseline(q: np.ndarray, block: int, max_points: int = 32) -> np.ndarray:
-    """Per-block median of ``q`` (strided to at most ``max_points`` per block), spread back
-    over the samples: the filter's response to the slow ramp between slips (about
-    ``-beta x drop`` for a window of beta T), which would otherwise bias every drop down."""
-    nb = q.size // block
-    if nb == 0:
-        return np.full(q.size, np.median(q))
-    stride = max(1, block // max_points)
-    med = np.median(q[: nb * block].reshape(nb, block)[:, ::stride], axis=1)
-    base = np.repeat(med, block)
-    if base.size < q.size:
-        base = np.concatenate([base, np.full(q.size - base.size, med[-1])])
-    return base
-
-
-def _block_max(q: np.ndarray, block: int) -> np.ndarray:
-    nb = q.size // block
-    if nb == 0:
-        return np.array([q.max(initial=0.0)])
-    return q[: nb * block].reshape(nb, block).max(axis=1)
-
-
 def white_noise_sigma(x: np.ndarray, max_samples: int = 4096) -> float:
     """Standard deviation of the broadband noise in ``x``, from the second difference.
 
@@ -227,11 +203,9 @@ def white_noise_sigma(x: np.ndarray, max_samples: int = 4096) -> float:
     sqrt(6) turns it back into the noise of ``x`` for white noise. Computed on at most
     ``max_samples`` evenly strided points (a floor needs no more).
     """
-    if x.size < 3:
-        return 0.0
-    d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
-    sub = d2[:: max(1, d2.size // max_samples)]
-    return 1.4826 * float(np.median(np.abs(sub - np.median(sub)))) / np.sqrt(6.0)
+    from playmap.classify.drop_filter import noise_sigma
+
+    return float(noise_sigma(np.ascontiguousarray(x, dtype=np.float64), int(max_samples)))
 
 
 def detect_drops(
@@ -266,19 +240,19 @@ def detect_drops(
     scale_quantile : quantile, over nominal periods, of each period's largest drop that
         defines ``scale`` (reported; a scale below the noise floor means no slips at all).
     """
-    x = np.asarray(bridge_force, dtype=np.float64)
+    from playmap.classify.drop_filter import candidate_peaks, drop_filter
+
+    x = np.ascontiguousarray(bridge_force, dtype=np.float64)
     w = max(1, int(round(window_s * sample_rate_hz)))
-    d = drop_signal(x, w)
-    empty = DropDetection(np.empty(0), np.empty(0), np.empty(0), 1, 0.0, 0.0, w, d)
-    if d.size < 3:
-        return empty
-    dc = d - d.mean()
-    polarity = -1 if float(np.sum(dc * dc * dc)) > 0.0 else 1  # sign of the skew
-    raw = -d if polarity == 1 else d  # positive at drops
     period = sample_rate_hz / f0_hz
     block = max(1, int(round(period)))
-    q = raw - _block_baseline(raw, block)
-    scale = float(np.quantile(_block_max(q, block), scale_quantile))
+    # the step filter, its polarity (sign of the skew: rare large drops), the per-period
+    # baseline (the filter's response to the slow ramp between slips, about -beta x drop for
+    # a window of beta T, which would otherwise bias every drop down) and per-period maxima
+    raw, q, polarity, block_max = drop_filter(x, w, block, BASELINE_POINTS)
+    if q.size < 3:
+        return DropDetection(np.empty(0), np.empty(0), np.empty(0), 1, 0.0, 0.0, w, q)
+    scale = float(np.quantile(block_max, scale_quantile))
     noise = white_noise_sigma(x) * np.sqrt(2.0 / w)
     detection = DropDetection(np.empty(0), np.empty(0), np.empty(0), polarity, scale, noise, w, q)
     if not scale > min_drop_snr * noise:
@@ -286,8 +260,7 @@ def detect_drops(
     if absolute_floor is not None and not scale > absolute_floor:
         return detection
     floor = max(min_drop_snr * noise, min_drop_scale * scale)
-    inner = q[1:-1]
-    peak = np.flatnonzero((inner > floor) & (inner >= q[:-2]) & (inner > q[2:])) + 1
+    peak = candidate_peaks(q, floor)
     if peak.size == 0:
         return detection
     # merge peaks closer than the filter half-width, keeping the largest of each group
