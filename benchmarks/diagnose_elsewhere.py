@@ -149,6 +149,7 @@ def diagnose_one(
         "hidden": effect,
         "runs": runs,
         "named": data["best_effect"],
+        "indistinguishable": data["settings"]["indistinguishable_from_best"],
         "correct": data["best_effect"] == effect,
         "error_before": round(before, 4),
         "error_after": round(after, 4),
