@@ -83,8 +83,12 @@ CANDIDATES: tuple[Candidate, ...] = (
         (
             Param("impedance_ratio", "effects.torsion.impedance_ratio", 1.5, 20.0, log=True),
             Param("q", "effects.torsion.q", 10.0, 200.0, log=True),
+            # c_t / c is known only roughly (physics.md §3: 5.2, 5.55, 6.2 reported), and the
+            # steady shape depends on it sharply: with it fixed, a damped hair spring imitated
+            # torsion better than torsion at the wrong ratio (docs/design/residual-metric.md)
+            Param("speed_ratio", "effects.torsion.speed_ratio", 4.0, 7.0, log=True),
         ),
-        (20.0, 45.0),
+        (20.0, 45.0, 5.2),
         "first slip later; quickly decaying structure after each slip",
     ),
     Candidate(
@@ -346,7 +350,8 @@ def try_candidate(
     calibration : the shared base calibration (centre of the base window, and start point).
     folds : held-out run indices per fold.
     base_losses : per-run losses of the calibrated base model (the comparison).
-    seed, popsize, maxiter : differential-evolution settings (per fold).
+    seed, popsize, maxiter : differential-evolution settings (per fold; an effect with three
+        parameters runs ``2 maxiter`` generations).
     on_fold : called after each fold's fit (progress).
     """
     space = candidate_space(candidate, calibration)
@@ -363,6 +368,9 @@ def try_candidate(
     if candidate.trades_dynamic:
         extra.append(transient_base(evaluator, space, calibration, x0, len(candidate.params)))
     init = initial_population(candidate, space, x0, popsize, seed, extra)
+    # an effect with three parameters gets twice the generations: with torsion's speed ratio
+    # free, 6 generations left its held-out fit far from what a longer run finds
+    generations = maxiter * max(1, len(candidate.params) - 1)
     held_losses = np.full(n, np.nan)
     held_comps = np.ones((n, len(COMPONENTS)))
     fits: list[np.ndarray] = []
@@ -378,7 +386,7 @@ def try_candidate(
             init=init,
             seed=seed + 101 * (k + 1),
             popsize=popsize,
-            maxiter=maxiter,
+            maxiter=generations,
         )
         fits.append(x)
         train_errors.append(f)
