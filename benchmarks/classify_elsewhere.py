@@ -70,23 +70,6 @@ def gestures(rng: np.random.Generator, n: int) -> list[dict[str, float]]:
     return out
 
 
-def sensor(rng: np.random.Generator) -> Any:
-    """A random measurement chain, as in ``tests/test_classify_labelled.py``."""
-    from playmap.sensor import SensorModel
-
-    return SensorModel(
-        sample_rate_hz=float(rng.choice([22050.0, 44100.0, 48000.0, 96000.0])),
-        pre_roll_s=float(rng.uniform(0.0, 0.03)),
-        cutoff_hz=float(rng.uniform(5000.0, 20000.0)),
-        hum_hz=float(rng.choice([50.0, 60.0])),
-        hum_rms_ratio=float(rng.uniform(0.0, 0.1)),
-        snr_db=float(rng.uniform(30.0, 60.0)),
-        gain=float(10 ** rng.uniform(-1.0, 1.0)),
-        invert=bool(rng.integers(2)),
-        dc_offset=float(rng.normal(0.0, 1.0)),
-    )
-
-
 def evaluate(name: str, overrides: list[str], n_runs: int) -> dict[str, Any]:
     """Agreement of the bridge-force label with the stick/slip truth for one variation."""
     from playmap.classify import classify, classify_run
@@ -94,6 +77,7 @@ def evaluate(name: str, overrides: list[str], n_runs: int) -> dict[str, Any]:
     from playmap.schema import Regime
     from playmap.sensor import apply_sensor
     from playmap.simulate import simulate
+    from playmap.testing import random_sensor_chain
 
     rng = np.random.default_rng(SEED)
     conf: collections.Counter[str] = collections.Counter()
@@ -103,7 +87,7 @@ def evaluate(name: str, overrides: list[str], n_runs: int) -> dict[str, Any]:
         sets = [f"gesture.{k}={v}" for k, v in params.items()]
         sets += ["gesture.duration_s=0.5", "simulation.early_stop=false", *overrides]
         run = simulate(load_config(overrides=sets))
-        x, fs = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor(rng), rng)
+        x, fs = apply_sensor(run.bridge_force_n, run.sample_rate_hz, random_sensor_chain(rng), rng)
         g = run.config.gesture
         bridge = classify(
             x, fs, run.f0_hz, bow_speed_m_s=g.bow_speed_m_s, beta=g.beta, z0_kg_s=run.z0_kg_s

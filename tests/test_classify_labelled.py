@@ -19,8 +19,9 @@ import pytest
 from playmap.classify import Classification, classify, classify_run
 from playmap.config import load_config
 from playmap.schema import Regime
-from playmap.sensor import SensorModel, apply_sensor
+from playmap.sensor import apply_sensor
 from playmap.simulate import simulate
+from playmap.testing import random_sensor_chain
 
 SEED = 2026
 N_SCHELLENG = 300
@@ -56,20 +57,6 @@ def _gestures(rng: np.random.Generator) -> list[dict[str, float]]:
     return out
 
 
-def _sensor(rng: np.random.Generator) -> SensorModel:
-    return SensorModel(
-        sample_rate_hz=float(rng.choice([22050.0, 44100.0, 48000.0, 96000.0])),
-        pre_roll_s=float(rng.uniform(0.0, 0.03)),
-        cutoff_hz=float(rng.uniform(5000.0, 20000.0)),
-        hum_hz=float(rng.choice([50.0, 60.0])),
-        hum_rms_ratio=float(rng.uniform(0.0, 0.1)),
-        snr_db=float(rng.uniform(30.0, 60.0)),
-        gain=float(10 ** rng.uniform(-1.0, 1.0)),
-        invert=bool(rng.integers(2)),
-        dc_offset=float(rng.normal(0.0, 1.0)),
-    )
-
-
 @pytest.fixture(scope="session")
 def labelled_set() -> list[Labelled]:
     rng = np.random.default_rng(SEED)
@@ -78,7 +65,7 @@ def labelled_set() -> list[Labelled]:
         overrides = [f"gesture.{k}={v}" for k, v in params.items()]
         overrides += ["gesture.duration_s=0.5", "simulation.early_stop=false"]
         run = simulate(load_config(overrides=overrides))
-        x, fs = apply_sensor(run.bridge_force_n, run.sample_rate_hz, _sensor(rng), rng)
+        x, fs = apply_sensor(run.bridge_force_n, run.sample_rate_hz, random_sensor_chain(rng), rng)
         g = run.config.gesture
         bridge = classify(
             x, fs, run.f0_hz, bow_speed_m_s=g.bow_speed_m_s, beta=g.beta, z0_kg_s=run.z0_kg_s

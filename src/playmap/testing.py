@@ -473,3 +473,23 @@ def synthetic_run_dataset(
     )
     ds.attrs.update(f0_hz=146.8, z0_kg_s=0.55)
     return ds
+
+
+def random_sensor_chain(rng: np.random.Generator) -> SensorModel:
+    """A random measurement chain for labelled classifier sets: sample rate 22.05-96 kHz, up
+    to 30 ms of pre-roll, a 5-20 kHz roll-off, 50 or 60 Hz hum up to 10 % RMS, 30-60 dB SNR,
+    gain x0.1-x10, random polarity and a DC offset (``tests/test_classify_labelled.py``,
+    ``benchmarks/classify_elsewhere.py``)."""
+    from playmap.sensor import SensorModel
+
+    return SensorModel(
+        sample_rate_hz=float(rng.choice([22050.0, 44100.0, 48000.0, 96000.0])),
+        pre_roll_s=float(rng.uniform(0.0, 0.03)),
+        cutoff_hz=float(rng.uniform(5000.0, 20000.0)),
+        hum_hz=float(rng.choice([50.0, 60.0])),
+        hum_rms_ratio=float(rng.uniform(0.0, 0.1)),
+        snr_db=float(rng.uniform(30.0, 60.0)),
+        gain=float(10 ** rng.uniform(-1.0, 1.0)),
+        invert=bool(rng.integers(2)),
+        dc_offset=float(rng.normal(0.0, 1.0)),
+    )
