@@ -75,26 +75,13 @@ BOW_SPEED_M_S = 0.1
 DURATION_S = 0.3
 
 
-def _config(overrides: dict[str, Any]) -> Any:
-    from playmap.config import SimConfig, build
-
-    data = SimConfig().to_dict()
-    for dotted, value in overrides.items():
-        node = data
-        *parents, last = dotted.split(".")
-        for part in parents:
-            node = node[part]
-        node[last] = value
-    return build(SimConfig, data)
-
-
 def write_session(root: Path, effect: str, seed: int, runs: int = 16) -> Path:
     """A session of the other generator with ``effect`` hidden in it: 16 runs (4 forces x 4
     accelerations) or 48 (6 x 8)."""
     from playmap.sensor import SensorModel
-    from playmap.testing import write_simulated_session
+    from playmap.testing import sim_config, write_simulated_session
 
-    truth = _config({**GENERATOR, **EFFECTS[effect]})
+    truth = sim_config({**GENERATOR, **EFFECTS[effect]})
     sensor = SensorModel(
         sample_rate_hz=44100.0,
         cutoff_hz=4500.0,
@@ -121,6 +108,7 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
     from playmap.diagnose.calibrate import Evaluator, GestureSpec
     from playmap.diagnose.residual import FeatureConfig, extract_features
     from playmap.io.session import read_session
+    from playmap.testing import sim_config
 
     session = read_session(folder)
     gestures, measured = [], []
@@ -129,7 +117,9 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
         measured.append(extract_features(x, fs, session.f0_hz, r.beta, r.force_n, FeatureConfig()))
         accel = None if r.step_start else r.accel_m_s2
         gestures.append(GestureSpec(r.force_n, r.beta, r.bow_speed_m_s, accel, x.size / fs))
-    truth = _config({**GENERATOR, **EFFECTS[effect], "simulation.sample_rate_hz": sample_rate_hz})
+    truth = sim_config(
+        {**GENERATOR, **EFFECTS[effect], "simulation.sample_rate_hz": sample_rate_hz}
+    )
     ev = Evaluator(truth, gestures, measured, session.f0_hz)
     return float(ev.losses(("truth",), truth, range(len(gestures))).mean())
 

@@ -16,9 +16,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from playmap.config import SimConfig, build, load_sweep_config
+from playmap.config import SimConfig, load_sweep_config
 from playmap.errors import InputError
-from playmap.testing import write_session, write_simulated_session
+from playmap.testing import sim_config, write_session, write_simulated_session
 
 F0_HZ = 146.8
 FS_HZ = 44100.0
@@ -57,15 +57,7 @@ def _sensor():
 
 
 def _config(overrides: dict) -> SimConfig:
-    data = SimConfig().to_dict()
-    data["simulation"]["sample_rate_hz"] = FS_HZ
-    for dotted, value in overrides.items():
-        node = data
-        *parents, last = dotted.split(".")
-        for part in parents:
-            node = node[part]
-        node[last] = value
-    return build(SimConfig, data)
+    return sim_config({"simulation.sample_rate_hz": FS_HZ, **overrides})
 
 
 def make_session(

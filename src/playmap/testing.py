@@ -305,7 +305,9 @@ def write_simulated_session(
 # --------------------------------------------------------------------------------------------
 # Result datasets
 # --------------------------------------------------------------------------------------------
-def _sim_config(overrides: Mapping[str, Any] | None) -> Any:
+def sim_config(overrides: Mapping[str, Any] | None = None) -> SimConfig:
+    """The default :class:`~playmap.config.SimConfig` with dotted-path ``overrides``
+    (``{"friction.mu_s": 1.2, "effects.torsion.enabled": True}``), validated."""
     from playmap.config import SimConfig, build
 
     data = SimConfig().to_dict()
@@ -372,7 +374,7 @@ def synthetic_result_dataset(
     from playmap import __version__
     from playmap.schema import SCHEMA_VERSION, Regime, coordinate_attrs, variable_attrs
 
-    sim = _sim_config(config)
+    sim = sim_config(config)
     names = list(coords)
     grids = np.meshgrid(*[np.asarray(coords[n], dtype=np.float64) for n in names], indexing="ij")
     arrays = dict(zip(names, grids, strict=True))
