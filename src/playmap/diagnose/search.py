@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from playmap.config import SimConfig, ThermalEffect
+from playmap.config import SimConfig, ThermalEffect, TorsionEffect
 from playmap.diagnose.calibrate import (
     Calibration,
     Evaluator,
@@ -72,6 +72,8 @@ class Candidate:
 #: tenth to 10 times the default, i.e. memory from under a tenth of a period to several
 #: periods; heat capacity from a tenth to 30 times the default).
 _THERMAL = ThermalEffect()
+#: The torsion effect's defaults: its speed ratio starts the fit (the weak end is Z_t large).
+_TORSION = TorsionEffect()
 
 #: The base model refitted like a candidate (no effect): the fair comparison for every one.
 BASE_CANDIDATE = Candidate("none", (), (), "the base model alone")
@@ -88,7 +90,7 @@ CANDIDATES: tuple[Candidate, ...] = (
             # torsion better than torsion at the wrong ratio (docs/design/residual-metric.md)
             Param("speed_ratio", "effects.torsion.speed_ratio", 4.0, 7.0, log=True),
         ),
-        (20.0, 45.0, 5.2),
+        (20.0, 45.0, _TORSION.speed_ratio),
         "first slip later; quickly decaying structure after each slip",
     ),
     Candidate(
