@@ -25,7 +25,7 @@ sensor and noise leave, and ``truth_ratio = truth_error / error_before`` is the 
 ``error_ratio`` that any model could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
-        [--seed 1] [--workers 2] [--runs 16|48] [--keep DIR]
+        [--seed 1] [--workers 2] [--runs 16|48] [--model-rate-hz 88200] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -125,13 +125,24 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
 
 
 def diagnose_one(
-    root: Path, effect: str, seed: int, workers: int, runs: int = 16
+    root: Path,
+    effect: str,
+    seed: int,
+    workers: int,
+    runs: int = 16,
+    model_rate_hz: float | None = None,
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
     t0 = time.perf_counter()
     folder = write_session(root / effect, effect, seed, runs)
-    diagnose(folder, root / effect / "out" / "report.json", workers=workers, progress=False)
+    diagnose(
+        folder,
+        root / effect / "out" / "report.json",
+        workers=workers,
+        progress=False,
+        sample_rate_hz=model_rate_hz,
+    )
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
     floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"])
@@ -145,6 +156,7 @@ def diagnose_one(
         "error_after": round(after, 4),
         "error_ratio": round(after / before, 3) if before > 0 else None,
         "threshold": round(data["noise"]["threshold"], 4),
+        "runs_to_resolve": data["noise"].get("runs_to_resolve"),
         "truth_error": round(floor, 4),
         "truth_ratio": round(floor / before, 3) if before > 0 else None,
         "candidates": {c["effect"]: round(c["error_after"], 4) for c in data["candidates"]},
@@ -158,6 +170,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", type=int, choices=(16, 48), default=16)
+    parser.add_argument(
+        "--model-rate-hz",
+        type=float,
+        default=None,
+        help="the model's rate (default: the diagnosis's)",
+    )
     parser.add_argument("--keep", type=Path, default=None, help="keep the sessions here")
     args = parser.parse_args(argv)
     effects = [e for e in args.effects.split(",") if e]
@@ -169,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
     results = []
     try:
         for effect in effects:
-            res = diagnose_one(root, effect, args.seed, args.workers, args.runs)
+            res = diagnose_one(root, effect, args.seed, args.workers, args.runs, args.model_rate_hz)
             results.append(res)
             print(json.dumps(res), flush=True)
     finally:

@@ -193,6 +193,33 @@ def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypat
     assert not (tmp_path / "r.json").exists()
 
 
+def test_a_model_rate_too_coarse_for_the_bow_position_is_refused_first(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import playmap.diagnose.calibrate as cal
+    from playmap.cli import app
+
+    runs = [{"run_id": "a", "beta": 0.05}, {"run_id": "b", "beta": 0.1}]
+    folder = write_session(tmp_path, runs, sample_rate_hz=8000.0, duration_s=0.05)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated before validating the model rate")
+
+    monkeypatch.setattr(cal, "simulate_features", boom)
+    report = tmp_path / "r.json"
+    f0_hz = 146.8  # the session helper's instrument
+    coarse_hz = 3.9 * f0_hz / 0.05  # a bow-bridge round trip of 3.9 samples at beta 0.05
+    result = CliRunner().invoke(
+        app,
+        ["diagnose", str(folder), "--report", str(report), "--model-rate-hz", f"{coarse_hz}"],
+    )
+    assert result.exit_code == 2
+    assert "--model-rate-hz" in result.output
+    assert f"needs at least {4.0 * f0_hz / 0.05:.0f} Hz" in result.output
+    assert "Traceback" not in result.output
+    assert not report.exists()
+
+
 def test_cli_refuses_a_bad_session_with_exit_code_2(tmp_path):
     from typer.testing import CliRunner
 
@@ -258,6 +285,39 @@ def test_decision_names_the_best_and_the_candidates_it_cannot_be_told_from():
     # nothing clears the spread expected from noise: none
     tiny = scored("contact_growth", base - 0.002 + 0.03 * rng.standard_normal(24))
     assert decide([tiny, worse], noise).best_effect == "none"
+
+
+def test_a_none_verdict_says_how_many_runs_would_resolve_the_leading_candidate():
+    import dataclasses as dc
+
+    from playmap.diagnose.search import NoiseSpread, _bootstrap_se, decide
+
+    rng = np.random.default_rng(5)
+    n = 16
+    base = 0.3 + 0.02 * rng.standard_normal(n)
+    noise = NoiseSpread(0.002, 2e-3, (), np.zeros(n))
+
+    def scored(effect, base_losses, losses):
+        r = _result(effect, losses)
+        d = base_losses - r.run_losses
+        return dc.replace(r, improvement=float(d.mean()), improvement_se=_bootstrap_se(d, 0))
+
+    z = rng.standard_normal(n)
+    gain = 0.025 + 0.08 * (z - z.mean()) / z.std()  # a real but noisy improvement
+    weak = scored("bow_hair_compliance", base, base - gain)
+    verdict = decide([weak], noise)
+    assert verdict.best_effect == "none"
+    needed = verdict.runs_to_resolve
+    assert needed is not None and needed > n
+    assert f"about {needed} runs" in verdict.reason
+    # the same runs, repeated until the session has that many, do clear the threshold
+    reps = math.ceil(needed / n) + 1
+    big_base, big_gain = np.tile(base, reps), np.tile(gain, reps)
+    big = decide([scored("bow_hair_compliance", big_base, big_base - big_gain)], noise)
+    assert big.best_effect == "bow_hair_compliance"
+    # no estimate when the leader does not improve, or only below the fixed floor
+    flat = scored("thermal", base, base - 0.005 + 0.001 * rng.standard_normal(n))
+    assert decide([flat], noise).runs_to_resolve is None
 
 
 def test_folds_span_the_session():

@@ -63,6 +63,16 @@ def diagnose_command(
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of folds, optimiser, perturbations, bootstrap.")
     ] = 0,
+    model_rate_hz: Annotated[
+        Optional[float],  # noqa: UP045
+        typer.Option(
+            "--model-rate-hz",
+            min=1.0,
+            help="Sample rate of the model's simulations, Hz (default: see the diagnosis "
+            "design note; every bow position needs a bow-bridge round trip of 4 samples).",
+            show_default=False,
+        ),
+    ] = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
 ) -> None:
     """Which missing physical effect explains a recorded session? Calibrate, search, report.
@@ -84,6 +94,7 @@ def diagnose_command(
         bars=progress_enabled(quiet),
         seed=seed,
         budget=budget,
+        sample_rate_hz=model_rate_hz,
     )
     draw_diagnosis(result)
     typer.echo(

@@ -37,6 +37,7 @@ from playmap.diagnose.residual import (
     sensor_shape_distances,
 )
 from playmap.diagnose.search import CANDIDATES, decide, estimate_noise, make_folds, run_search
+from playmap.errors import InputError
 
 __all__ = ["Report", "diagnose", "improved_sweep_toml"]
 
@@ -95,6 +96,18 @@ def _model_rate(rates: list[float], betas: list[float], f0_hz: float) -> float:
     while min(betas) * fs / f0_hz < 4.0:
         fs *= 2.0
     return fs
+
+
+def _check_model_rate(rate_hz: float, betas: list[float], f0_hz: float) -> None:
+    """Refuse a model rate at which some bow position has a bow-bridge round trip under 4
+    samples (the kernel's minimum), before any work."""
+    beta_min = min(betas)
+    if not rate_hz > 0 or beta_min * rate_hz / f0_hz < 4.0:
+        raise InputError(
+            "sample_rate_hz (--model-rate-hz)",
+            f"is {rate_hz:g} Hz; the session's smallest beta ({beta_min:g}) needs at least "
+            f"{4.0 * f0_hz / beta_min:.0f} Hz (a bow-bridge round trip of 4 samples)",
+        )
 
 
 def improved_sweep_toml(
@@ -211,6 +224,8 @@ def diagnose(
     rcfg = _with_known_sensor(rcfg, session)
     report_path = Path(report_path)
     n = len(session.runs)
+    if sample_rate_hz is not None:
+        _check_model_rate(sample_rate_hz, [r.beta for r in session.runs], session.f0_hz)
     say(f"[1/7] read {n} runs from {session.path}")
 
     # 1. classify the recorded runs and extract their features
@@ -458,6 +473,7 @@ def diagnose(
                 (r.improvement_se for r in results if r.effect == decision.ranking[0]),
                 default=math.nan,
             ),
+            "runs_to_resolve": decision.runs_to_resolve,
             "method": "threshold = max(1.645 x bootstrap SE over runs of the best candidate's "
             "per-run improvement (one-sided 95 %), 1.645 x sqrt2 x SD of the base error "
             "under tiny (0.2 %) friction perturbations, 0.01)",

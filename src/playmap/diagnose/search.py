@@ -496,6 +496,11 @@ class Decision:
     session cannot tell from the best (their per-run held-out losses are not worse by more
     than ``sigmas`` bootstrap standard errors of the paired difference): the runs support
     them about as well, so the user should know the verdict is one of a group.
+
+    ``runs_to_resolve``: for a ``none`` verdict whose leading candidate improves the held-out
+    error but not by enough, about how many runs like these a session would need for that
+    improvement, if real, to clear the threshold (None when the leading candidate does not
+    improve, or its improvement is below the fixed floor :data:`MIN_IMPROVEMENT`).
     """
 
     best_effect: str
@@ -503,6 +508,7 @@ class Decision:
     reason: str
     ranking: tuple[str, ...]
     indistinguishable: tuple[str, ...] = ()
+    runs_to_resolve: int | None = None
 
 
 #: Improvements below this (on the 0..1 error scale) are never called significant.
@@ -557,7 +563,29 @@ def decide(
         f"the largest held-out improvement ({best.effect}, {best.improvement:.4f}) does not "
         f"exceed the spread expected from noise and sensitive dependence ({threshold:.4f})"
     )
-    return Decision("none", threshold, reason, ranking)
+    needed = runs_to_resolve(best, threshold, min_improvement)
+    if needed is not None:
+        reason += (
+            f"; if that improvement is real, a session of about {needed} runs like these "
+            f"would resolve it (this one has {best.run_losses.size})"
+        )
+    return Decision("none", threshold, reason, ranking, runs_to_resolve=needed)
+
+
+def runs_to_resolve(
+    best: CandidateResult, threshold: float, min_improvement: float = MIN_IMPROVEMENT
+) -> int | None:
+    """Runs a session would need for ``best``'s held-out improvement to clear the threshold.
+
+    Both noise terms of the threshold are standard errors of a mean over runs, so they shrink
+    as 1 / sqrt(runs): n (threshold / improvement)^2 runs make the threshold equal the present
+    improvement, assuming the per-run improvements keep their mean and spread. None when the
+    improvement is not positive or not above ``min_improvement``, which does not shrink.
+    """
+    n = int(best.run_losses.size)
+    if n == 0 or not best.improvement > min_improvement:
+        return None
+    return int(math.ceil(n * (threshold / best.improvement) ** 2))
 
 
 def run_search(
