@@ -8,7 +8,7 @@ cluster, every stage, report and figures). Prints one JSON line: wall time, the 
 stage timings, the verdict, and the run simulations it took.
 
     .venv/bin/python benchmarks/diagnose.py [--effect torsion] [--workers 2] [--runs 48]
-        [--keep DIR]
+        [--model-rate-hz HZ] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -72,6 +72,7 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=48)
     parser.add_argument("--duration-s", type=float, default=0.6)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--model-rate-hz", type=float, help="the model's rate (--model-rate-hz)")
     parser.add_argument("--keep", type=Path, help="copy the session and report to this folder")
     args = parser.parse_args()
     if not 1 <= args.runs <= len(FORCES_N) * len(ACCELS_M_S2):
@@ -92,6 +93,8 @@ def main() -> None:
             str(args.workers),
             "--quiet",
         ]
+        if args.model_rate_hz is not None:
+            cmd += ["--model-rate-hz", str(args.model_rate_hz)]
         load = os.getloadavg()[0]
         start = time.perf_counter()
         proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
@@ -108,6 +111,7 @@ def main() -> None:
                 "runs": args.runs,
                 "duration_s": args.duration_s,
                 "sample_rate_hz": 44100.0,
+                "model_sample_rate_hz": data["settings"]["model_sample_rate_hz"],
                 "workers": args.workers,
                 "hidden_effect": args.effect,
                 "best_effect": data["best_effect"],
