@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from playmap.config import MIN_BRIDGE_DELAY_SAMPLES
 from playmap.diagnose.calibrate import (
     Calibration,
     Evaluator,
@@ -93,7 +94,7 @@ def _model_rate(rates: list[float], betas: list[float], f0_hz: float) -> float:
     has a bow-bridge round trip of at least 4 samples (the kernel's minimum)."""
     values, counts = np.unique(np.round(rates, 6), return_counts=True)
     fs = float(values[int(np.argmax(counts))])
-    while min(betas) * fs / f0_hz < 4.0:
+    while min(betas) * fs / f0_hz < MIN_BRIDGE_DELAY_SAMPLES:
         fs *= 2.0
     return fs
 
@@ -102,11 +103,12 @@ def _check_model_rate(rate_hz: float, betas: list[float], f0_hz: float) -> None:
     """Refuse a model rate at which some bow position has a bow-bridge round trip under 4
     samples (the kernel's minimum), before any work."""
     beta_min = min(betas)
-    if not rate_hz > 0 or beta_min * rate_hz / f0_hz < 4.0:
+    if not rate_hz > 0 or beta_min * rate_hz / f0_hz < MIN_BRIDGE_DELAY_SAMPLES:
         raise InputError(
             "sample_rate_hz (--model-rate-hz)",
             f"is {rate_hz:g} Hz; the session's smallest beta ({beta_min:g}) needs at least "
-            f"{4.0 * f0_hz / beta_min:.0f} Hz (a bow-bridge round trip of 4 samples)",
+            f"{MIN_BRIDGE_DELAY_SAMPLES * f0_hz / beta_min:.0f} Hz (a bow-bridge round trip of "
+            f"{MIN_BRIDGE_DELAY_SAMPLES:g} samples)",
         )
 
 
