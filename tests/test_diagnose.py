@@ -220,6 +220,17 @@ def test_a_model_rate_too_coarse_for_the_bow_position_is_refused_first(tmp_path,
     assert not report.exists()
 
 
+def test_cli_help_lists_the_diagnose_options():
+    from typer.testing import CliRunner
+
+    from playmap.cli import app
+
+    result = CliRunner().invoke(app, ["diagnose", "--help"])
+    assert result.exit_code == 0
+    for option in ("--report", "--out-config", "--workers", "--scheduler", "--model-rate-hz"):
+        assert option in result.output
+
+
 def test_cli_refuses_a_bad_session_with_exit_code_2(tmp_path):
     from typer.testing import CliRunner
 
@@ -476,6 +487,32 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow
+@pytest.mark.integration
+def test_diagnose_on_an_existing_cluster_equals_the_serial_diagnosis(tmp_path):
+    from playmap import executor
+    from playmap.diagnose import diagnose
+
+    folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(4.0,))
+    serial = diagnose(folder, tmp_path / "serial.json", workers=0, budget=0.05)
+    with executor.open_client(workers=2) as client:
+        from distributed import get_task_stream
+
+        address = client.scheduler.address
+        with get_task_stream(client) as stream:
+            remote = diagnose(
+                folder, tmp_path / "remote.json", workers=0, scheduler=address, budget=0.05
+            )
+    # the cluster's workers ran the simulations (workers=0 alone would compute here)
+    assert any("simulate_features" in str(task["key"]) for task in stream.data)
+    assert remote.settings["scheduler"] == address
+    assert remote.settings["run_simulations"] == serial.settings["run_simulations"] > 0
+    assert remote.best_effect == serial.best_effect
+    assert remote.error_before == serial.error_before
+    assert [c["error_after"] for c in remote.candidates] == [
+        c["error_after"] for c in serial.candidates
+    ]
+
+
 def test_close_the_loop_pipeline_runs_pruned(tmp_path):
     import importlib.util
 

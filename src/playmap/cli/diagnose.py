@@ -51,6 +51,15 @@ def diagnose_command(
             show_default=False,
         ),
     ] = None,
+    scheduler: Annotated[
+        Optional[str],  # noqa: UP045
+        typer.Option(
+            "--scheduler",
+            help="Address of an existing Dask scheduler (tcp://host:8786) whose workers run "
+            "the simulations instead of a local cluster.",
+            show_default=False,
+        ),
+    ] = None,
     budget: Annotated[
         float,
         typer.Option(
@@ -90,6 +99,7 @@ def diagnose_command(
         report,
         out_config=out_config,
         workers=workers,
+        scheduler=scheduler,
         progress=not (quiet or STATE["quiet"]),
         bars=progress_enabled(quiet),
         seed=seed,

@@ -51,10 +51,15 @@ NOISE_PERTURBATIONS = 4
 
 
 @contextlib.contextmanager
-def _client(workers: int | None, n_tasks: int) -> Iterator[Any]:
-    """A Dask client for ``workers`` > 1 (default: the machine's cores), else None (serial)."""
+def _client(workers: int | None, n_tasks: int, scheduler: str | None = None) -> Iterator[Any]:
+    """A Dask client of ``scheduler`` if given, else of a local cluster for ``workers`` > 1
+    (default: the machine's cores), else None (serial)."""
     from playmap.executor import default_workers, open_client
 
+    if scheduler:
+        with open_client(scheduler=scheduler) as client:
+            yield client
+        return
     n = default_workers() if workers is None else int(workers)
     if n <= 1 or n_tasks < 2:
         yield None
@@ -170,6 +175,7 @@ def diagnose(
     *,
     out_config: str | Path | None = None,
     workers: int | None = None,
+    scheduler: str | None = None,
     progress: bool = False,
     bars: bool | None = None,
     seed: int = 0,
@@ -189,6 +195,10 @@ def diagnose(
     out_config : optional path of a sweep config (TOML) of the improved model.
     workers : parallel worker processes (Dask local cluster); default the machine's cores;
         0 or 1 computes in this process.
+    scheduler : address of a running Dask scheduler (``tcp://host:8786``) whose workers run
+        the simulations instead (``workers`` is then ignored); they need playmap installed,
+        not this machine's disk (a task is a config and gestures; the comparison with the
+        recordings stays here).
     progress : print one line per stage on stderr.
     bars : also draw a progress bar per stage (default: with ``progress`` on a terminal).
     seed : seed of every random choice (folds, optimiser, perturbations, bootstrap).
@@ -278,7 +288,7 @@ def diagnose(
         seed,
     )
     popsize = 6
-    with _client(workers, n) as client:
+    with _client(workers, n, scheduler) as client:
         ev = Evaluator(
             nominal, gestures, measured, session.f0_hz, features=fcfg, residual=rcfg, client=client
         )
@@ -491,6 +501,7 @@ def diagnose(
             "folds": len(rng_folds),
             "model_sample_rate_hz": fs_model,
             "workers": workers,
+            "scheduler": scheduler,
             "budget": budget,
             "run_simulations": ev.simulations,
             "ranking": list(decision.ranking),
