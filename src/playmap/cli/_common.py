@@ -5,13 +5,24 @@ from __future__ import annotations
 import functools
 import sys
 from collections.abc import Callable
-from typing import Any, TypeVar
+from typing import Annotated, Any, Optional, TypeVar
 
 import typer
 
 from playmap.errors import InputError
 
 F = TypeVar("F", bound=Callable[..., Any])
+
+#: ``--scheduler``, shared by every command that farms work out with Dask.
+SchedulerOption = Annotated[
+    Optional[str],  # noqa: UP045 - typer reads the annotation at run time (py3.10)
+    typer.Option(
+        "--scheduler",
+        help="Address of an existing Dask scheduler (tcp://host:8786) to use instead of "
+        "a local cluster.",
+        show_default=False,
+    ),
+]
 
 #: Set by the global ``--traceback`` flag.
 STATE = {"traceback": False, "quiet": False}

@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from playmap.cli._common import STATE, handle_errors, progress_enabled
+from playmap.cli._common import STATE, SchedulerOption, handle_errors, progress_enabled
 
 
 def register(app: typer.Typer) -> None:
@@ -51,15 +51,7 @@ def diagnose_command(
             show_default=False,
         ),
     ] = None,
-    scheduler: Annotated[
-        Optional[str],  # noqa: UP045
-        typer.Option(
-            "--scheduler",
-            help="Address of an existing Dask scheduler (tcp://host:8786) whose workers run "
-            "the simulations instead of a local cluster.",
-            show_default=False,
-        ),
-    ] = None,
+    scheduler: SchedulerOption = None,
     budget: Annotated[
         float,
         typer.Option(

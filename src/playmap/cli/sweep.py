@@ -7,7 +7,7 @@ from typing import Annotated, Optional
 
 import typer
 
-from playmap.cli._common import handle_errors, progress_enabled
+from playmap.cli._common import SchedulerOption, handle_errors, progress_enabled
 
 
 def register(app: typer.Typer) -> None:
@@ -49,15 +49,7 @@ def sweep_command(
             show_default=False,
         ),
     ] = None,
-    scheduler: Annotated[
-        Optional[str],  # noqa: UP045
-        typer.Option(
-            "--scheduler",
-            help="Address of an existing Dask scheduler (tcp://host:8786) to use instead of "
-            "a local cluster.",
-            show_default=False,
-        ),
-    ] = None,
+    scheduler: SchedulerOption = None,
     overwrite: Annotated[
         bool,
         typer.Option("--overwrite", help="Replace STORE even if it holds another configuration."),
