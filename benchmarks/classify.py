@@ -4,7 +4,13 @@ Prints one JSON line: median and best wall time per call, in ms, of the bridge-f
 (``classify``) and of the stick/slip path (``classify_stick_slip``), on a simulated cello D run
 (Helmholtz, 0.8 N, beta 0.0899, step start). Budget (issue): 1 ms for the bridge-force path.
 
-    .venv/bin/python benchmarks/classify.py [--repeats N]
+That run classified over and over flatters the code: the branch predictor learns the one
+input (a selection on a fresh record mispredicts about every other comparison, on a repeated
+one hardly ever). ``sweep_cells_ms_mean`` is therefore also given: ``--cells`` different runs
+of the 200 x 200 Schelleng map of ``benchmarks/sweep.py`` (0.5 s, 44.1 kHz, bridge force
+only, as a sweep simulates them), each classified once, mean per run: what a sweep pays.
+
+    .venv/bin/python benchmarks/classify.py [--repeats N] [--cells N]
 """
 
 from __future__ import annotations
@@ -37,9 +43,35 @@ def _time_ms(fn: object, repeats: int) -> tuple[float, float]:
     return 1e3 * float(np.median(times)), 1e3 * float(np.min(times))
 
 
+def _sweep_cells_ms(n_cells: int) -> float:
+    """Mean ms to classify each of ``n_cells`` distinct cells of the 200 x 200 map once."""
+    from pathlib import Path
+
+    from playmap.classify import classify_run
+    from playmap.config import load_sweep_config
+    from playmap.grid import SweepGrid
+
+    config = Path(__file__).resolve().parents[1] / "configs" / "schelleng-cello-d.toml"
+    sets = [
+        "simulation.sample_rate_hz=44100",
+        "gesture.duration_s=0.5",
+        "grid.force.num=200",
+        "grid.beta.num=200",
+    ]
+    grid = SweepGrid.from_sweep_config(load_sweep_config(config, sets))
+    flats = np.random.default_rng(0).choice(grid.size, n_cells, replace=False)
+    runs = [simulate(grid.cell(int(f)).config, record="bridge") for f in np.sort(flats)]
+    classify_run(runs[0])  # compiled before timing
+    t0 = time.perf_counter()
+    for run in runs:
+        classify_run(run)
+    return 1e3 * (time.perf_counter() - t0) / len(runs)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeats", type=int, default=300)
+    parser.add_argument("--cells", type=int, default=400)
     args = parser.parse_args()
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})  # one core
@@ -73,6 +105,7 @@ def main() -> None:
 
     bridge_med, bridge_min = _time_ms(bridge, args.repeats)
     stuck_med, stuck_min = _time_ms(stuck, args.repeats)
+    sweep_ms = _sweep_cells_ms(args.cells)
     print(
         json.dumps(
             {
@@ -84,6 +117,8 @@ def main() -> None:
                 "bridge_force_ms_min": round(bridge_min, 4),
                 "stick_slip_ms_median": round(stuck_med, 4),
                 "stick_slip_ms_min": round(stuck_min, 4),
+                "sweep_cells_ms_mean": round(sweep_ms, 4),
+                "sweep_cells": args.cells,
                 "budget_ms": 1.0,
                 "within_budget": bridge_med <= 1.0,
                 "repeats": args.repeats,

@@ -17,7 +17,15 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-__all__ = ["block_baseline", "candidate_peaks", "drop_filter", "noise_sigma", "step_filter"]
+__all__ = [
+    "block_baseline",
+    "candidate_peaks",
+    "drop_filter",
+    "drop_peaks",
+    "median_inplace",
+    "noise_sigma",
+    "step_filter",
+]
 
 
 @njit(cache=True, nogil=True)
@@ -41,6 +49,50 @@ def step_filter(x: np.ndarray, w: int) -> np.ndarray:
 
 
 @njit(cache=True, nogil=True)
+def _strided_median(q: np.ndarray, start: int, stop: int, stride: int, buf: np.ndarray) -> float:
+    """``np.median(q[start:stop:stride])`` (NaN if any is NaN), from ranks.
+
+    Each value's rank (values below it, plus equal ones before it) is counted without a
+    branch, so a block's few dozen points cost no mispredicted jumps (a selection on fresh
+    data mispredicts about every other comparison); the order statistics, and so the result,
+    are those of any sort.
+    """
+    n = 0
+    for i in range(start, stop, stride):
+        v = q[i]
+        if v != v:
+            return np.nan
+        buf[n] = v
+        n += 1
+    h = n // 2
+    lower = upper = 0.0
+    for i in range(n):
+        v = buf[i]
+        rank = 0
+        for j in range(n):
+            rank += (buf[j] < v) | ((buf[j] == v) & (j < i))
+        if rank == h:
+            upper = v
+        elif rank == h - 1:
+            lower = v
+    if n % 2:
+        return upper
+    return (lower + upper) / 2
+
+
+@njit(cache=True, nogil=True)
+def _block_medians(q: np.ndarray, block: int, max_points: int) -> np.ndarray:
+    """The per-block medians of :func:`block_baseline` (``n // block`` of them)."""
+    nb = q.size // block
+    stride = max(1, block // max_points)
+    buf = np.empty((block + stride - 1) // stride)
+    med = np.empty(nb)
+    for b in range(nb):
+        med[b] = _strided_median(q, b * block, (b + 1) * block, stride, buf)
+    return med
+
+
+@njit(cache=True, nogil=True)
 def block_baseline(q: np.ndarray, block: int, max_points: int) -> np.ndarray:
     """Per-block median of ``q`` (every ``max(1, block // max_points)``-th sample of each
     block), spread back over the samples; a trailing partial block takes the last median."""
@@ -50,13 +102,111 @@ def block_baseline(q: np.ndarray, block: int, max_points: int) -> np.ndarray:
     if nb == 0:
         out[:] = np.median(q)
         return out
-    stride = max(1, block // max_points)
-    med = 0.0
+    med = _block_medians(q, block, max_points)
     for b in range(nb):
-        med = np.median(q[b * block : (b + 1) * block : stride])
-        out[b * block : (b + 1) * block] = med
-    out[nb * block :] = med
+        out[b * block : (b + 1) * block] = med[b]
+    out[nb * block :] = med[nb - 1]
     return out
+
+
+@njit(cache=True, nogil=True)
+def _select(a: np.ndarray, k: int) -> float:
+    """The ``k``-th smallest of ``a`` (no NaN), reordering ``a`` so that
+    ``a[:k] <= a[k] <= a[k + 1:]``: quickselect, median-of-three pivot, two-sided partition
+    (equal values split evenly, so repeated values cost nothing extra)."""
+    lo = 0
+    hi = a.size - 1
+    while hi > lo:
+        mid = (lo + hi) >> 1
+        if a[mid] < a[lo]:
+            a[mid], a[lo] = a[lo], a[mid]
+        if a[hi] < a[lo]:
+            a[hi], a[lo] = a[lo], a[hi]
+        if a[hi] < a[mid]:
+            a[hi], a[mid] = a[mid], a[hi]
+        pivot = a[mid]
+        i = lo
+        j = hi
+        while i <= j:
+            while a[i] < pivot:
+                i += 1
+            while a[j] > pivot:
+                j -= 1
+            if i <= j:
+                a[i], a[j] = a[j], a[i]
+                i += 1
+                j -= 1
+        if k <= j:
+            hi = j
+        elif k >= i:
+            lo = i
+        else:
+            break
+    return a[k]
+
+
+@njit(cache=True, nogil=True)
+def median_inplace(a: np.ndarray) -> float:
+    """``np.median(a)`` of a non-empty array without NaN, reordering ``a``."""
+    n = a.size
+    k = n // 2
+    upper = _select(a, k)
+    if n % 2:
+        return upper
+    lower = a[0]
+    for i in range(1, k):
+        if a[i] > lower:
+            lower = a[i]
+    return (lower + upper) / 2
+
+
+#: Sample size of :func:`_median_bracketed`'s bracket, and its half-width in sample ranks.
+_BRACKET_SAMPLE = 511
+_BRACKET_HALF = 32
+
+
+@njit(cache=True, nogil=True)
+def _median_bracketed(a: np.ndarray, work: np.ndarray) -> float:
+    """``np.median(a)`` of an array without NaN (``a`` unchanged; ``work``: scratch, a.size).
+
+    Selection on fresh data is bound by mispredicted branches, so the median is bracketed
+    first (Floyd-Rivest): two values from a sorted, evenly strided sample of 255 that should
+    lie either side of the middle; one branch-free pass counts what lies below the bracket
+    and gathers what lies in it (a few per cent of the values), and only those are selected.
+    If the middle falls outside the bracket (unlikely; or few values), the whole array is.
+    The order statistics, and so the value, are exact either way.
+    """
+    n = a.size
+    k = n // 2
+    if n > 4 * _BRACKET_SAMPLE:
+        step = n // _BRACKET_SAMPLE
+        sample = np.empty(_BRACKET_SAMPLE)
+        for i in range(_BRACKET_SAMPLE):
+            sample[i] = a[i * step]
+        mid = _BRACKET_SAMPLE // 2
+        high = _select(sample, mid + _BRACKET_HALF)
+        low = _select(sample[: mid + _BRACKET_HALF], mid - _BRACKET_HALF)
+        below = 0
+        m = 0
+        for i in range(n):
+            v = a[i]
+            below += v < low
+            work[m] = v
+            m += (v >= low) & (v <= high)
+        # the middle one (two when n is even) must be among the gathered values
+        first = k - 1 if n % 2 == 0 else k
+        if below <= first and k < below + m:
+            inner = work[:m]
+            upper = _select(inner, k - below)
+            if n % 2:
+                return upper
+            lower = inner[0]  # the (k - 1)-th: the largest left of the k-th (below < k)
+            for i in range(1, k - below):
+                if inner[i] > lower:
+                    lower = inner[i]
+            return (lower + upper) / 2
+    work[:n] = a
+    return median_inplace(work[:n])
 
 
 @njit(cache=True, nogil=True)
@@ -72,8 +222,15 @@ def noise_sigma(x: np.ndarray, max_samples: int) -> float:
     for k in range(count):
         j = k * stride
         sub[k] = x[j + 2] - 2.0 * x[j + 1] + x[j]
-    dev = np.abs(sub - np.median(sub))
-    return 1.4826 * np.median(dev) / np.sqrt(6.0)
+    for k in range(count):
+        if sub[k] != sub[k]:
+            return np.nan
+    work = np.empty(count)
+    med = _median_bracketed(sub, work)
+    dev = np.empty(count)
+    for k in range(count):
+        dev[k] = np.abs(sub[k] - med)
+    return 1.4826 * _median_bracketed(dev, work) / np.sqrt(6.0)
 
 
 @njit(cache=True, nogil=True)
@@ -99,14 +256,24 @@ def drop_filter(
         skew += dc * dc * dc
     polarity = -1 if skew > 0.0 else 1
     raw = -d if polarity == 1 else d
-    q = raw - block_baseline(raw, block, max_points)
     nb = m // block
     if nb == 0:
-        block_max = np.array([max(q.max(), 0.0)])
-    else:
-        block_max = np.empty(nb)
-        for b in range(nb):
-            block_max[b] = q[b * block : (b + 1) * block].max()
+        q = raw - block_baseline(raw, block, max_points)
+        return raw, q, polarity, np.array([max(q.max(), 0.0)])
+    # q = raw - block_baseline(raw, ...), and each whole block's maximum, in one pass
+    med = _block_medians(raw, block, max_points)
+    q = np.empty(m)
+    block_max = np.empty(nb)
+    for b in range(nb):
+        top = -np.inf
+        for k in range(b * block, (b + 1) * block):
+            v = raw[k] - med[b]
+            q[k] = v
+            if v > top or v != v:
+                top = v
+        block_max[b] = top
+    for k in range(nb * block, m):
+        q[k] = raw[k] - med[nb - 1]
     return raw, q, polarity, block_max
 
 
@@ -122,3 +289,108 @@ def candidate_peaks(q: np.ndarray, floor: float) -> np.ndarray:
             out[k] = i
             k += 1
     return out[:k]
+
+
+@njit(cache=True, nogil=True)
+def _median5(a: np.ndarray) -> float:
+    """``np.sort(a)[2]`` of five values, in place (NaN sorts last, as in numpy)."""
+    k = 0  # the non-NaN values, insertion-sorted into a[:k]
+    for i in range(5):
+        v = a[i]
+        if v != v:
+            continue
+        j = k
+        while j > 0 and a[j - 1] > v:
+            a[j] = a[j - 1]
+            j -= 1
+        a[j] = v
+        k += 1
+    return a[2] if k >= 3 else np.nan
+
+
+@njit(cache=True, nogil=True)
+def drop_peaks(
+    raw: np.ndarray,
+    q: np.ndarray,
+    floor: float,
+    w: int,
+    span: int,
+    local_threshold: float,
+    sample_rate_hz: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The detector's peak picking, from the filter outputs to ``(slip_s, drop, relative)``
+    (see :func:`playmap.classify.slips.detect_drops`).
+
+    In order: local maxima of ``q`` above ``floor``; peaks closer than ``w`` merged, the
+    largest kept (the first of equals); each drop's height over the ramp beside it (the lower
+    of the medians of 5 ``raw`` samples over ``[w, 1.5 w]`` either side), kept above
+    ``floor``; each over the largest within ``span`` samples either side, kept at
+    ``local_threshold`` or more; the time of each from a parabola through the three samples
+    round its peak. The same arithmetic as the numpy definitions in ``tests``, in one pass
+    over the peaks and no temporaries per peak but the 5-sample medians.
+    """
+    cand = candidate_peaks(q, floor)
+    n_cand = cand.size
+    # merge: a peak further than w from the previous one starts a new group
+    merged = np.empty(n_cand, dtype=np.int64)
+    n = 0
+    for i in range(n_cand):
+        p = cand[i]
+        if i == 0 or p - cand[i - 1] > w:
+            merged[n] = p
+            n += 1
+        elif q[p] > q[merged[n - 1]]:
+            merged[n - 1] = p
+    # height over the ramp beside each drop
+    last = raw.size - 1
+    side = np.empty(5)
+    peak = np.empty(n, dtype=np.int64)
+    vals = np.empty(n)
+    m = 0
+    for i in range(n):
+        p = merged[i]
+        for j in range(5):
+            side[j] = raw[min(max(p - (w + (w // 2 * j) // 4), 0), last)]
+        left = _median5(side)
+        for j in range(5):
+            side[j] = raw[min(max(p + (w + (w // 2 * j) // 4), 0), last)]
+        right = _median5(side)
+        if left != left or right != right:
+            level = np.nan
+        else:
+            level = min(left, right)
+        v = raw[p] - level
+        if v > floor:
+            peak[m] = p
+            vals[m] = v
+            m += 1
+    # each over the largest within +-span (the windows only move right: two pointers)
+    slip_s = np.empty(m)
+    drop = np.empty(m)
+    relative = np.empty(m)
+    k = 0
+    lo = 0
+    hi = 0
+    for i in range(m):
+        while peak[lo] < peak[i] - span:
+            lo += 1
+        while hi < m and peak[hi] <= peak[i] + span:
+            hi += 1
+        top = vals[lo]
+        for j in range(lo + 1, hi):
+            if vals[j] > top:
+                top = vals[j]
+        rel = vals[i] / top
+        if rel >= local_threshold:
+            p = peak[i]
+            y0 = q[p - 1]
+            y1 = q[p]
+            y2 = q[p + 1]
+            curv = y0 - 2.0 * y1 + y2
+            frac = 0.5 * (y0 - y2) / curv if curv < 0.0 else 0.0
+            frac = min(max(frac, -0.5), 0.5)
+            slip_s[k] = (p + w + frac) / sample_rate_hz
+            drop[k] = vals[i]
+            relative[k] = rel
+            k += 1
+    return slip_s[:k], drop[:k], relative[:k]

@@ -187,35 +187,18 @@ def find_pattern(slip_s: np.ndarray, f0_hz: float, config: ClassifierConfig) -> 
     within ``f0_search_tolerance`` of p nominal periods (p = 1..max_pattern_periods), and at
     least ``pattern_fraction`` of them must lie within ``period_tolerance`` of that median.
     """
-    t = np.asarray(slip_s, dtype=np.float64)
-    period_nom_s = 1.0 / f0_hz
-    for m in range(1, config.max_slips_per_pattern + 1):
-        if t.size < m + 2:
-            break
-        rep = t[m:] - t[:-m]
-        med = float(np.median(rep))
-        p = int(round(med / period_nom_s))
-        if p < 1 or p > config.max_pattern_periods:
-            continue
-        if abs(med / (p * period_nom_s) - 1.0) > config.f0_search_tolerance:
-            continue
-        fit = np.abs(rep - med) <= config.period_tolerance * med
-        if fit.mean() >= config.pattern_fraction:
-            return SlipPattern(m, p, med / p)
-    return None
+    from playmap.classify.pattern_kernels import slip_pattern
 
-
-def _correlation(x: np.ndarray, lag: int, length: int) -> float:
-    if lag < 1 or x.size < lag + 8:
-        return math.nan
-    length = min(length, x.size - lag)
-    a = x[x.size - length :]
-    b = x[x.size - length - lag : x.size - lag]
-    a = a - a.mean()
-    b = b - b.mean()
-    # plain ufunc sums, not BLAS dot: no thread start-up for a short vector
-    den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
-    return float(np.sum(a * b)) / den if den > 0.0 else math.nan
+    m, p, period_s = slip_pattern(
+        np.ascontiguousarray(slip_s, dtype=np.float64),
+        1.0 / f0_hz,
+        config.max_slips_per_pattern,
+        config.max_pattern_periods,
+        config.f0_search_tolerance,
+        config.period_tolerance,
+        config.pattern_fraction,
+    )
+    return SlipPattern(m, p, period_s) if m else None
 
 
 def periodicity_score(
@@ -223,9 +206,12 @@ def periodicity_score(
 ) -> float:
     """Best correlation (clipped to 0..1) of the last ``steady_periods`` periods of ``x`` with
     the same stretch one ``period_s`` earlier (lags rounded, +-1 sample searched)."""
+    from playmap.classify.pattern_kernels import correlation
+
     lag = int(round(period_s * sample_rate_hz))
     length = int(round(steady_periods * period_s * sample_rate_hz))
-    best = max((_correlation(x, lag + j, length) for j in (-1, 0, 1)), default=math.nan)
+    xc = np.ascontiguousarray(x, dtype=np.float64)
+    best = max(correlation(xc, lag + j, length) for j in (-1, 0, 1))
     return float(min(max(best, 0.0), 1.0)) if math.isfinite(best) else math.nan
 
 

@@ -240,7 +240,7 @@ def detect_drops(
     scale_quantile : quantile, over nominal periods, of each period's largest drop that
         defines ``scale`` (reported; a scale below the noise floor means no slips at all).
     """
-    from playmap.classify.drop_filter import candidate_peaks, drop_filter
+    from playmap.classify.drop_filter import drop_filter, drop_peaks
 
     x = np.ascontiguousarray(bridge_force, dtype=np.float64)
     w = max(1, int(round(window_s * sample_rate_hz)))
@@ -260,48 +260,14 @@ def detect_drops(
     if absolute_floor is not None and not scale > absolute_floor:
         return detection
     floor = max(min_drop_snr * noise, min_drop_scale * scale)
-    peak = candidate_peaks(q, floor)
-    if peak.size == 0:
-        return detection
-    # merge peaks closer than the filter half-width, keeping the largest of each group
-    group = np.concatenate([[0], np.cumsum(np.diff(peak) > w)])
-    order = np.lexsort((-q[peak], group))
-    first = np.concatenate([[True], group[order][1:] != group[order][:-1]])
-    peak = np.sort(peak[order[first]])
+    # local maxima above the floor, merged within the filter half-width (the largest kept);
     # each drop's height over the ramp right beside it (the per-period median is only a
-    # screen: slips filling much of a period lift it and bias weak drops down)
-    vals = raw[peak] - _stick_level(raw, peak, w)
-    ok = vals > floor
-    peak, vals = peak[ok], vals[ok]
-    if peak.size == 0:
-        return detection
-    # local reference: the largest drop within +-local_window_periods
+    # screen: slips filling much of a period lift it and bias weak drops down), over the
+    # largest drop within +-local_window_periods, and timed by a parabola through the three
+    # samples round its peak (compiled: drop_filter.drop_peaks)
     span = max(1, int(round(local_window_periods * period)))
-    lo = np.searchsorted(peak, peak - span, side="left")
-    hi = np.searchsorted(peak, peak + span, side="right")
-    relative = vals / range_max(vals, lo, hi)
-    keep = relative >= local_threshold
-    peak, relative = peak[keep], relative[keep]
-    # sub-sample peak position (parabola through the three samples round the peak)
-    y0, y1, y2 = q[peak - 1], q[peak], q[peak + 1]
-    curv = y0 - 2.0 * y1 + y2
-    frac = np.where(curv < 0.0, 0.5 * (y0 - y2) / np.where(curv < 0.0, curv, -1.0), 0.0)
-    slip_s = (peak + w + np.clip(frac, -0.5, 0.5)) / sample_rate_hz
-    return DropDetection(slip_s, vals[keep], relative, polarity, scale, noise, w, q)
-
-
-def _stick_level(raw: np.ndarray, peak: np.ndarray, w: int, points: int = 5) -> np.ndarray:
-    """The step filter's level on the ramp beside each drop at ``peak``.
-
-    A step's response is a triangle of half-width ``w``; just outside it the filter reads the
-    ramp (``-s w`` for a rise of slope ``s``). Each side's level is the median of ``points``
-    samples over ``[w, 1.5 w]`` from the peak; the lower side is kept, since a neighbouring
-    drop (a fragment, a secondary slip) can only lift the side it is on.
-    """
-    off = w + (w // 2 * np.arange(points)) // (points - 1)
-    idx = np.clip(peak[:, None] + np.concatenate([-off, off]), 0, raw.size - 1)
-    side = np.sort(raw[idx].reshape(peak.size, 2, points), axis=2)[:, :, points // 2]
-    return side.min(axis=1)
+    slip_s, drop, relative = drop_peaks(raw, q, floor, w, span, local_threshold, sample_rate_hz)
+    return DropDetection(slip_s, drop, relative, polarity, scale, noise, w, q)
 
 
 def range_max(vals: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
