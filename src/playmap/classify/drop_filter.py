@@ -146,18 +146,23 @@ def _select(a: np.ndarray, k: int) -> float:
 
 
 @njit(cache=True, nogil=True)
-def median_inplace(a: np.ndarray) -> float:
-    """``np.median(a)`` of a non-empty array without NaN, reordering ``a``."""
-    n = a.size
-    k = n // 2
+def _middle(a: np.ndarray, k: int, odd: bool) -> float:
+    """The ``k``-th smallest of ``a`` if ``odd``, else its mean with the ``(k - 1)``-th
+    (``k >= 1``), as ``np.median`` averages the two middle values; reorders ``a``."""
     upper = _select(a, k)
-    if n % 2:
+    if odd:
         return upper
-    lower = a[0]
+    lower = a[0]  # the (k - 1)-th: the largest left of the k-th
     for i in range(1, k):
         if a[i] > lower:
             lower = a[i]
     return (lower + upper) / 2
+
+
+@njit(cache=True, nogil=True)
+def median_inplace(a: np.ndarray) -> float:
+    """``np.median(a)`` of a non-empty array without NaN, reordering ``a``."""
+    return _middle(a, a.size // 2, a.size % 2 == 1)
 
 
 #: Sample size of :func:`_median_bracketed`'s bracket, and its half-width in sample ranks.
@@ -170,7 +175,7 @@ def _median_bracketed(a: np.ndarray, work: np.ndarray) -> float:
     """``np.median(a)`` of an array without NaN (``a`` unchanged; ``work``: scratch, a.size).
 
     Selection on fresh data is bound by mispredicted branches, so the median is bracketed
-    first (Floyd-Rivest): two values from a sorted, evenly strided sample of 255 that should
+    first (Floyd-Rivest): two order statistics of an evenly strided sample of 511 that should
     lie either side of the middle; one branch-free pass counts what lies below the bracket
     and gathers what lies in it (a few per cent of the values), and only those are selected.
     If the middle falls outside the bracket (unlikely; or few values), the whole array is.
@@ -196,15 +201,7 @@ def _median_bracketed(a: np.ndarray, work: np.ndarray) -> float:
         # the middle one (two when n is even) must be among the gathered values
         first = k - 1 if n % 2 == 0 else k
         if below <= first and k < below + m:
-            inner = work[:m]
-            upper = _select(inner, k - below)
-            if n % 2:
-                return upper
-            lower = inner[0]  # the (k - 1)-th: the largest left of the k-th (below < k)
-            for i in range(1, k - below):
-                if inner[i] > lower:
-                    lower = inner[i]
-            return (lower + upper) / 2
+            return _middle(work[:m], k - below, n % 2 == 1)
     work[:n] = a
     return median_inplace(work[:n])
 
