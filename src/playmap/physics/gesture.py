@@ -18,11 +18,11 @@ def bow_speed_m_s(gesture: GestureConfig, sample_rate_hz: float, n_samples: int)
     - ``exponential``: ``v_b (1 - exp(-t / t_v))``, with ``t_v`` given or ``v_b / a`` (so the
       initial acceleration is ``a``).
     """
-    t = np.arange(n_samples) / sample_rate_hz
     vb = gesture.bow_speed_m_s
     profile = gesture.resolved_speed_profile
     if profile == "step":
         return np.full(n_samples, vb)
+    t = np.arange(n_samples) / sample_rate_hz
     if profile == "constant_accel":
         assert gesture.accel_m_s2 is not None
         return np.minimum(gesture.accel_m_s2 * t, vb)
