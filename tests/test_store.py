@@ -99,13 +99,19 @@ def test_region_bookkeeping_is_consistent(tmp_path: Path, grid: SweepGrid) -> No
     for r in range(len(store.regions)):
         cells = store.region_cells(r)
         assert len(cells) == np.prod(store.region_shape(r))
-        for flat in cells.tolist():
-            region, local = store.region_of(flat)
-            assert region == r
-            index = np.unravel_index(flat, store.shape)
-            assert tuple(s.start + i for s, i in zip(store.regions[r], local, strict=True)) == index
-            seen.add(flat)
+        regions, local = store.regions_of(cells)
+        assert (regions == r).all()
+        index = np.unravel_index(cells, store.shape)
+        for s, i, j in zip(store.regions[r], local, index, strict=True):
+            assert np.array_equal(s.start + i, j)
+            assert ((i >= 0) & (i < s.stop - s.start)).all()
+        seen.update(cells.tolist())
     assert seen == set(range(grid.size))
+    # cells of several chunks, in any order, in one call
+    flats = np.random.default_rng(0).permutation(grid.size)
+    regions, _ = store.regions_of(flats)
+    for flat, region in zip(flats.tolist(), regions.tolist(), strict=True):
+        assert flat in store.region_cells(region)
 
 
 def test_write_region_and_finalize(tmp_path: Path, grid: SweepGrid) -> None:

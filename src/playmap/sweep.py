@@ -38,9 +38,11 @@ from playmap.grid import Cell, SweepGrid
 #: Work per task the batch sizer aims at, s. Measured scheduling overhead of a LocalCluster is a
 #: few ms per task (docs/design/store-layout.md), so 1.5 s keeps it well below 1 %.
 TARGET_TASK_S = 1.5
-#: Cost assumed per simulated sample before any batch has been timed, s (kernel + classifier;
-#: measured 0.24-0.33 us on the development machine, docs/design/store-layout.md).
-ESTIMATED_S_PER_SAMPLE = 3e-7
+#: Cost assumed per nominal sample before any batch has been timed, s (everything a cell costs
+#: over its samples; measured 13-36 ns on the development machine, December 15: the fixed
+#: per-cell part weighs most in short records; docs/design/store-layout.md). Set at the
+#: heavier end, so that a chunk never holds much more than TARGET_CHUNK_S of work.
+ESTIMATED_S_PER_SAMPLE = 5e-8
 #: Chunks of a new store hold about this much work, s (by the estimate), capped below.
 TARGET_CHUNK_S = 6.0
 MAX_CHUNK_CELLS = 65536
@@ -487,8 +489,9 @@ def _absorb(
     result: BatchResult,
 ) -> None:
     """Copy a batch's results into the chunk buffers; write every chunk that is complete."""
-    for i, flat in enumerate(result.flats.tolist()):
-        region, local = store.region_of(flat)
+    regions, local = store.regions_of(result.flats)
+    for region in np.unique(regions).tolist():
+        rows = np.flatnonzero(regions == region)
         if region not in buffers:
             shape = store.region_shape(region)
             buffers[region] = _ChunkBuffer(
@@ -499,11 +502,13 @@ def _absorb(
                 remaining=math.prod(shape),
             )
         buf = buffers[region]
+        at = tuple(ax[rows] for ax in local)
         for name in schema.STORE_VARIABLES:
-            buf.values[name][local] = result.values[name][i]
-        if flat in result.messages:
-            buf.messages[flat] = result.messages[flat]
-        buf.remaining -= 1
+            buf.values[name][at] = result.values[name][rows]
+        for flat in result.flats[rows].tolist():
+            if flat in result.messages:
+                buf.messages[flat] = result.messages[flat]
+        buf.remaining -= rows.size
         if buf.remaining == 0:
             store.write_region(region, buf.values, buf.messages)
             del buffers[region]

@@ -188,16 +188,18 @@ class ResultStore:
         )
         return np.ravel_multi_index(tuple(g.ravel() for g in grids), self.shape).astype(np.int64)
 
-    def region_of(self, flat: int) -> tuple[int, tuple[int, ...]]:
-        """The chunk holding cell ``flat`` and the cell's index inside that chunk."""
-        index = np.unravel_index(flat, self.shape)
-        chunk_index = tuple(int(i) // c for i, c in zip(index, self.chunks, strict=True))
+    def regions_of(self, flats: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """The chunk holding each cell of ``flats`` (C-order numbers) and each cell's index
+        inside its chunk: ``(regions, local)``, int64 arrays, ``local`` one per axis."""
+        index = np.unravel_index(np.asarray(flats, dtype=np.int64), self.shape)
+        chunk_index = tuple(i // c for i, c in zip(index, self.chunks, strict=True))
         n_chunks = tuple(math.ceil(n / c) for n, c in zip(self.shape, self.chunks, strict=True))
-        region = int(np.ravel_multi_index(chunk_index, n_chunks))
+        regions = np.ravel_multi_index(chunk_index, n_chunks).astype(np.int64)
         local = tuple(
-            int(i) - ci * c for i, ci, c in zip(index, chunk_index, self.chunks, strict=True)
+            (i - ci * c).astype(np.int64)
+            for i, ci, c in zip(index, chunk_index, self.chunks, strict=True)
         )
-        return region, local
+        return regions, local
 
     def region_shape(self, region: int) -> tuple[int, ...]:
         """Shape of chunk ``region`` (edge chunks may be smaller)."""
