@@ -26,6 +26,11 @@ which share that process) and the pickled size of a task.
     python benchmarks/sweep.py [map] [--side 200] [--workers 2] [--c-stride 1]
     python benchmarks/sweep.py scaling [--cells 4000] [--native]
     python benchmarks/sweep.py overhead [--tasks 2000] [--batch-cells 300]
+    python benchmarks/sweep.py startup [--workers 2]
+
+``startup``: the fixed cost of a local cluster, stage by stage: importing distributed, starting
+the cluster, each worker importing playmap and simulating and classifying its first run
+(numba's cache loaded), and closing it.
 
 ``--c-stride K`` times the C loop on every K-th cell only and scales its time to all cells
 (each cell costs the C loop nearly the same, being 22050 samples of the same loop). On a busy
@@ -248,10 +253,76 @@ def cmd_overhead(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+#: The start-up probe, run as its own main module: worker processes re-import the parent's main
+#: module when they spawn, so probing from this file would time its imports as well.
+STARTUP_PROBE = """
+import json, sys, time
+
+
+def warm_worker():
+    t0 = time.perf_counter()
+    from playmap.classify.regimes import classify_run
+    from playmap.config import load_config
+    from playmap.simulate import simulate
+
+    t1 = time.perf_counter()
+    classify_run(simulate(load_config(overrides=["gesture.duration_s=0.01"]), record="bridge"))
+    return t1 - t0, time.perf_counter() - t1
+
+
+if __name__ == "__main__":
+    t0 = time.perf_counter()
+    import distributed  # what open_client imports
+
+    from playmap import executor
+
+    t1 = time.perf_counter()
+    with executor.open_client(int(sys.argv[1])) as client:
+        t2 = time.perf_counter()
+        workers = list(client.scheduler_info()["workers"])
+        warm = client.gather([client.submit(warm_worker, pure=False, workers=[w]) for w in workers])
+        t3 = time.perf_counter()
+    t4 = time.perf_counter()
+    print(json.dumps({
+        "import_dask_s": round(t1 - t0, 3),
+        "cluster_start_s": round(t2 - t1, 3),
+        "workers_warm_s": round(t3 - t2, 3),
+        "worker_import_s": [round(w[0], 3) for w in warm],
+        "worker_first_cell_s": [round(w[1], 3) for w in warm],
+        "cluster_close_s": round(t4 - t3, 3),
+        "total_s": round(t4 - t0, 3),
+    }))
+"""
+
+
+def cmd_startup(args: argparse.Namespace) -> dict[str, Any]:
+    """The fixed cost of a local cluster, stage by stage (wall time of a minimal driver)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        probe = Path(tmp) / "startup_probe.py"
+        probe.write_text(STARTUP_PROBE)
+        done = subprocess.run(
+            [sys.executable, str(probe), str(args.workers)],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    stages = json.loads(done.stdout.strip().splitlines()[-1])
+    return {
+        "benchmark": "startup",
+        "workers": args.workers,
+        **stages,
+        "machine": platform.processor() or platform.machine(),
+        "cpus": os.cpu_count(),
+    }
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument(
-        "benchmark", nargs="?", default="map", choices=["map", "scaling", "overhead"]
+        "benchmark",
+        nargs="?",
+        default="map",
+        choices=["map", "scaling", "overhead", "startup"],
     )
     parser.add_argument("--side", type=int, default=200, help="map: cells per axis")
     parser.add_argument("--workers", type=int, default=2, help="map: local workers")
@@ -265,7 +336,12 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=2000, help="overhead: no-op tasks")
     parser.add_argument("--batch-cells", type=int, default=300, help="overhead: cells a task")
     args = parser.parse_args()
-    commands = {"map": cmd_map, "scaling": cmd_scaling, "overhead": cmd_overhead}
+    commands = {
+        "map": cmd_map,
+        "scaling": cmd_scaling,
+        "overhead": cmd_overhead,
+        "startup": cmd_startup,
+    }
     result = commands[args.benchmark](args)
     print(json.dumps(result))
 
