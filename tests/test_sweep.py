@@ -210,6 +210,10 @@ def test_batch_sizer_adapts_to_measured_cost() -> None:
 
 
 # -- executor --------------------------------------------------------------------------------
+def warmup_loaded() -> bool:
+    return "playmap.warmup" in sys.modules
+
+
 def square(x: int) -> int:
     return x * x
 
@@ -255,8 +259,16 @@ def test_local_cluster_with_two_workers_equals_serial(tmp_path: Path) -> None:
     serial = tmp_path / "serial.zarr"
     dask = tmp_path / "dask.zarr"
     sweep(SMOKE, serial, workers=0, cell_fn=toy_cell, overrides=["sweep.chunk_cells=2"])
+    local = tmp_path / "local.zarr"  # a local cluster started before the store is written
+    sweep(SMOKE, local, workers=2, cell_fn=toy_cell, overrides=["sweep.chunk_cells=2"])
+    for name in schema.STORE_VARIABLES:
+        np.testing.assert_array_equal(
+            xr.open_zarr(serial)[name].values, xr.open_zarr(local)[name].values
+        )
     with executor.open_client(workers=2) as client:
         assert executor.worker_threads(client) == 2
+        # each local worker imported the warm-up preload as it started
+        assert list(client.run(warmup_loaded).values()) == [True, True]
         squares = sorted(executor.map_unordered(square, iter(range(20)), client))
         assert squares == [x * x for x in range(20)]
         summary = run_sweep(
@@ -474,3 +486,56 @@ def test_a_killed_worker_is_replaced_and_the_store_is_identical(tmp_path: Path, 
     a, b = xr.open_zarr(serial), xr.open_zarr(dask)
     for name in schema.STORE_VARIABLES:
         np.testing.assert_array_equal(a[name].values, b[name].values)
+
+
+def test_the_cluster_starts_before_the_store_only_when_work_is_left(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A sweep with local workers starts its cluster before writing the store (so the workers
+    start while the template is written), without waiting for them; not for the serial path,
+    an existing cluster, a complete store, or a store of another configuration."""
+    import contextlib
+
+    from playmap import sweep as sweep_module
+
+    calls: list[dict[str, object]] = []
+    cluster = object()
+
+    @contextlib.contextmanager
+    def fake_open_client(workers=None, scheduler=None, *, wait=True):  # type: ignore[no-untyped-def]
+        calls.append({"workers": workers, "scheduler": scheduler, "wait": wait})
+        yield cluster
+
+    monkeypatch.setattr(executor, "open_client", fake_open_client)
+    grid = SweepGrid.from_sweep_config(load_sweep_config(SMOKE))
+    sha = grid.sha256()
+    out = tmp_path / "s.zarr"
+
+    def early(path: Path = out, **kw: object) -> object:
+        args = {"workers": 2, "scheduler": None, "overwrite": False, **kw}
+        with sweep_module._early_client(path, sha, **args) as client:  # type: ignore[arg-type]
+            return client
+
+    assert early() is cluster  # nothing there yet: started first
+    assert calls == [{"workers": 2, "scheduler": None, "wait": False}]
+    assert early(workers=0) is None and early(scheduler="tcp://example:8786") is None
+    sweep(SMOKE, out, workers=0, cell_fn=toy_cell)  # complete
+    assert early() is None  # nothing left to do
+    assert early(overwrite=True) is cluster
+    with sweep_module._early_client(out, "another sha", 2, None, False) as client:
+        assert client is None  # open_or_create will refuse it
+    assert len(calls) == 2
+
+
+def test_the_worker_warm_up_loads_the_kernels_in_a_thread() -> None:
+    """The preload starts a daemon thread that simulates and classifies a short run."""
+    import threading
+
+    from playmap import warmup
+
+    warmup.dask_setup(worker=None)
+    threads = [t for t in threading.enumerate() if t.name == "playmap-warmup"]
+    assert threads and all(t.daemon for t in threads)
+    for t in threads:
+        t.join(timeout=600)
+        assert not t.is_alive()

@@ -33,7 +33,9 @@ def default_workers() -> int:
 
 
 @contextlib.contextmanager
-def open_client(workers: int | None = None, scheduler: str | None = None) -> Iterator[Any]:
+def open_client(
+    workers: int | None = None, scheduler: str | None = None, *, wait: bool = True
+) -> Iterator[Any]:
     """A ``distributed.Client``; closed (and a local cluster shut down) on exit.
 
     Parameters
@@ -44,6 +46,11 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
     scheduler
         Address of a running scheduler (``tcp://host:8786``): connect to that cluster instead.
         Its workers must have playmap installed; they need not see this machine's disk.
+    wait
+        Return once the local workers are up (True), or as soon as the scheduler is, with the
+        workers still starting (False: the caller does other work meanwhile and calls
+        :func:`wait_for_workers` before it counts them). Local workers load playmap's compiled
+        code as they start (:mod:`playmap.warmup`).
     """
     from distributed import Client, LocalCluster
 
@@ -62,14 +69,30 @@ def open_client(workers: int | None = None, scheduler: str | None = None) -> Ite
             {f"distributed.nanny.pre-spawn-environ.{k}": v for k, v in MALLOC_ENV.items()}
         ),
         LocalCluster(
-            n_workers=n,
+            n_workers=0,  # started below, without waiting, by scale()
             threads_per_worker=1,
             processes=True,
             dashboard_address=":0",  # random port: never clash with another cluster
+            preload=[WARMUP_PRELOAD],
         ) as cluster,
         Client(cluster) as client,
     ):
+        cluster.scale(n)
+        if wait:
+            wait_for_workers(client)
         yield client
+
+
+#: The module each local worker imports as it starts (``distributed``'s preload).
+WARMUP_PRELOAD = "playmap.warmup"
+
+
+def wait_for_workers(client: Any | None) -> None:
+    """Block until a local cluster's requested workers are up (no-op for the serial fallback
+    and for an existing cluster, whose workers may come and go)."""
+    cluster = getattr(client, "cluster", None)
+    if cluster is not None and getattr(cluster, "worker_spec", None):
+        client.wait_for_workers(len(cluster.worker_spec))
 
 
 #: glibc allocator settings of the local workers (set before they spawn). distributed's default

@@ -20,6 +20,7 @@ the store: a resumed store equals one written in one go.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import time
@@ -410,7 +411,8 @@ def sweep_config(
     if chunk_cells is None:
         chunk_cells = int(min(MAX_CHUNK_CELLS, max(1, round(TARGET_CHUNK_S / est_cell_s))))
     chunks = choose_chunks(grid.shape, chunk_cells)
-    with writer_lock(out):
+    early_client = _early_client(out, grid.sha256(), workers, scheduler, overwrite)
+    with writer_lock(out), early_client as early:
         store, _created = ResultStore.open_or_create(
             out, grid_template(grid), chunks=chunks, overwrite=overwrite
         )
@@ -424,7 +426,36 @@ def sweep_config(
             scheduler=scheduler,
             progress=progress,
             start=start,
+            client=early,
         )
+
+
+@contextlib.contextmanager
+def _early_client(
+    out: str | Path, sha: str, workers: int | None, scheduler: str | None, overwrite: bool
+) -> Iterator[Any]:
+    """A local cluster started before the store is written, or None (``_drive`` then opens
+    its executor itself, if work is left).
+
+    Building the template and writing the store (importing xarray and zarr) takes the driver
+    about a second, as long as the workers take to start and load the kernels: started first
+    (without waiting for its workers), the cluster is ready when the store is. Not started for
+    the serial path, an existing cluster (connecting costs little), or a store at ``out``
+    that will need no work: complete, or of another configuration (refused without
+    ``overwrite``).
+    """
+    from playmap import executor
+    from playmap.io.store import read_store_attrs
+
+    existing = None if overwrite else read_store_attrs(Path(out))
+    idle = existing is not None and (
+        bool(existing.get("complete")) or existing.get("config_sha256") != sha
+    )
+    if workers == 0 or scheduler or idle:
+        yield None
+        return
+    with executor.open_client(workers, wait=False) as client:
+        yield client
 
 
 def _drive(
@@ -437,8 +468,13 @@ def _drive(
     progress: bool,
     start: float,
     run_fn: Callable[[Any], BatchResult] = run_batch,
+    client: Any | None = None,
 ) -> SweepSummary:
-    """Compute the pending chunks of ``store`` and write them as they complete."""
+    """Compute the pending chunks of ``store`` and write them as they complete.
+
+    ``client``: an executor already started (:func:`_early_client`); without one, a client
+    is opened here if any work is left (or none, for ``workers = 0``).
+    """
     from playmap import executor
 
     regions = store.pending_regions()
@@ -455,9 +491,14 @@ def _drive(
         buffers: dict[int, _ChunkBuffer] = {}
         bar = executor.ProgressBar(len(cells), enabled=progress)
         use_dask = not (workers == 0 and not scheduler)
-        ctx = executor.open_client(workers, scheduler) if use_dask else _null_client()
+        ctx: Any = (
+            executor.open_client(workers, scheduler)
+            if client is None and use_dask
+            else contextlib.nullcontext(client)  # the early client, or the serial path
+        )
         try:
             with ctx as client:
+                executor.wait_for_workers(client)
                 threads = executor.worker_threads(client)
                 batches = make_batches(cells, sizer, threads)
                 for result in executor.map_unordered(run_fn, batches, client):
@@ -521,16 +562,6 @@ class _ChunkBuffer:
     values: dict[str, np.ndarray]
     remaining: int
     messages: dict[int, str] = field(default_factory=dict)
-
-
-class _null_client:
-    """Context manager standing in for a client: the serial executor."""
-
-    def __enter__(self) -> None:
-        return None
-
-    def __exit__(self, *exc: object) -> None:
-        return None
 
 
 def _utc_now() -> str:
