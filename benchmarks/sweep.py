@@ -29,8 +29,9 @@ which share that process) and the pickled size of a task.
     python benchmarks/sweep.py startup [--workers 2]
 
 ``startup``: the fixed cost of a local cluster, stage by stage: importing distributed, starting
-the cluster, each worker importing playmap and simulating and classifying its first run
-(numba's cache loaded), and closing it.
+the cluster (until its workers are up), what each worker still has left before it can simulate
+and classify a first run (importing playmap and loading the kernels from numba's cache, which
+the ``playmap.warmup`` preload starts in a thread as the worker starts), and closing it.
 
 ``--c-stride K`` times the C loop on every K-th cell only and scales its time to all cells
 (each cell costs the C loop nearly the same, being 22050 samples of the same loop). On a busy
@@ -260,14 +261,13 @@ import json, sys, time
 
 
 def warm_worker():
+    # what a worker still has to do before its first cell, once registered: the warm-up
+    # preload has been running in a thread since it started
     t0 = time.perf_counter()
-    from playmap.classify.regimes import classify_run
-    from playmap.config import load_config
-    from playmap.simulate import simulate
+    from playmap.warmup import warm
 
-    t1 = time.perf_counter()
-    classify_run(simulate(load_config(overrides=["gesture.duration_s=0.01"]), record="bridge"))
-    return t1 - t0, time.perf_counter() - t1
+    warm()
+    return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
@@ -287,8 +287,7 @@ if __name__ == "__main__":
         "import_dask_s": round(t1 - t0, 3),
         "cluster_start_s": round(t2 - t1, 3),
         "workers_warm_s": round(t3 - t2, 3),
-        "worker_import_s": [round(w[0], 3) for w in warm],
-        "worker_first_cell_s": [round(w[1], 3) for w in warm],
+        "worker_first_cell_left_s": [round(w, 3) for w in warm],
         "cluster_close_s": round(t4 - t3, 3),
         "total_s": round(t4 - t0, 3),
     }))
