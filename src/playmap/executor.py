@@ -87,12 +87,18 @@ def open_client(
 WARMUP_PRELOAD = "playmap.warmup"
 
 
+#: How long local workers may take to start before :func:`wait_for_workers` gives up, s (they
+#: take about 1 s; the warm-up, even a cold numba compile, does not hold them up).
+WORKER_START_TIMEOUT_S = 300.0
+
+
 def wait_for_workers(client: Any | None) -> None:
     """Block until a local cluster's requested workers are up (no-op for the serial fallback
-    and for an existing cluster, whose workers may come and go)."""
+    and for an existing cluster, whose workers may come and go). ``distributed``'s
+    ``WorkerStartTimeoutError`` after :data:`WORKER_START_TIMEOUT_S`."""
     cluster = getattr(client, "cluster", None)
     if cluster is not None and getattr(cluster, "worker_spec", None):
-        client.wait_for_workers(len(cluster.worker_spec))
+        client.wait_for_workers(len(cluster.worker_spec), timeout=WORKER_START_TIMEOUT_S)
 
 
 #: glibc allocator settings of the local workers (set before they spawn). distributed's default

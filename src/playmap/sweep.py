@@ -531,6 +531,8 @@ def _absorb(
 ) -> None:
     """Copy a batch's results into the chunk buffers; write every chunk that is complete."""
     regions, local = store.regions_of(result.flats)
+    failed = np.fromiter(result.messages, dtype=np.int64, count=len(result.messages))
+    failed_regions = store.regions_of(failed)[0].tolist()
     for region in np.unique(regions).tolist():
         rows = np.flatnonzero(regions == region)
         if region not in buffers:
@@ -546,8 +548,8 @@ def _absorb(
         at = tuple(ax[rows] for ax in local)
         for name in schema.STORE_VARIABLES:
             buf.values[name][at] = result.values[name][rows]
-        for flat in result.flats[rows].tolist():
-            if flat in result.messages:
+        for flat, in_region in zip(failed.tolist(), failed_regions, strict=True):
+            if in_region == region:  # failed cells only: a few, if any
                 buf.messages[flat] = result.messages[flat]
         buf.remaining -= rows.size
         if buf.remaining == 0:
