@@ -14,8 +14,9 @@ processes) when it exits. While it runs, its RSS and its workers' total RSS are 
     python benchmarks/memory.py [--side 1000] [--workers 2] [--duration 0.005] [--progress]
 
 The wall time is the per-cell cost of config building and classification, not the kernel's:
-a million pruned cells took about 50 minutes on 2 cores in December 2026 (3.5 ms a cell) and
-116 s on December 15, after the classifier and the driver's bookkeeping were sped up.
+a million pruned cells took about 50 minutes on 2 cores early in December 2026 (3.5 ms a cell,
+on a loaded box) and 116 s on December 15, after the cell's config build, the classifier and
+the driver's bookkeeping were sped up.
 """
 
 from __future__ import annotations
