@@ -13,7 +13,11 @@ the most a compiled kernel on one core can do without early stopping. Target:
 ``scaling``: the same map at about 4000 cells (``--cells``; ``--native``: at the config's own
 2 s and 88.2 kHz, where the fixed start-up of about 3 s weighs less), with ``--workers 1`` and
 then 2;
-target speed-up >= 1.8.
+target speed-up >= 1.8. ``--warm``: the same sweeps against a local cluster that is already up
+(1, then 2 workers, warmed by one untimed sweep), as from a notebook that keeps its cluster:
+the wall time of ``sweep_config`` in this process, best of ``--repeats``. This separates how
+the work scales (task sizing, scheduling, the store's writes) from the fixed cost of starting
+and stopping processes, which the plain figure includes.
 
 ``overhead``: the scheduling cost per task (docs/scaling.md). ``--tasks`` no-op tasks, each
 a real :class:`playmap.sweep.Batch` of the 200 x 200 map (the grid plus ``--batch-cells``
@@ -24,7 +28,7 @@ processes, with 2 and with 32 tasks in flight per worker. Reported: ms of wall t
 which share that process) and the pickled size of a task.
 
     python benchmarks/sweep.py [map] [--side 200] [--workers 2] [--c-stride 1]
-    python benchmarks/sweep.py scaling [--cells 4000] [--native]
+    python benchmarks/sweep.py scaling [--cells 4000] [--native] [--warm [--repeats 3]]
     python benchmarks/sweep.py overhead [--tasks 2000] [--batch-cells 300]
     python benchmarks/sweep.py startup [--workers 2]
 
@@ -178,6 +182,25 @@ def cmd_map(args: argparse.Namespace) -> dict[str, Any]:
     return result
 
 
+def warm_cluster_sweep_s(overrides: list[str], workers: int, repeats: int, tmp: Path) -> float:
+    """Best wall time of ``sweep_config`` into a fresh store against a running local cluster
+    of ``workers`` processes (started, and warmed by one untimed sweep, beforehand)."""
+    from playmap import executor
+    from playmap.config import load_sweep_config
+    from playmap.sweep import sweep_config
+
+    config = load_sweep_config(CONFIG, overrides)
+    best = math.inf
+    with executor.open_client(workers) as client:
+        address = client.scheduler.address
+        for rep in range(repeats + 1):
+            start = time.perf_counter()
+            sweep_config(config, tmp / f"warm-w{workers}-{rep}.zarr", scheduler=address)
+            if rep:  # the first sweep imports and loads what the others find ready
+                best = min(best, time.perf_counter() - start)
+    return best
+
+
 def cmd_scaling(args: argparse.Namespace) -> dict[str, Any]:
     force_num = max(1, round(math.sqrt(args.cells * 4 / 3)))
     beta_num = max(1, round(args.cells / force_num))
@@ -186,14 +209,18 @@ def cmd_scaling(args: argparse.Namespace) -> dict[str, Any]:
         "benchmark": "scaling",
         "cells": force_num * beta_num,
         "cell_settings": "config's own (2 s, 88.2 kHz)" if args.native else "0.5 s, 44.1 kHz",
+        "cluster": f"up, best of {args.repeats}" if args.warm else "started by the CLI",
         "machine": platform.processor() or platform.machine(),
         "cpus": os.cpu_count(),
     }
     with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
         for workers in (1, 2):
             load = os.getloadavg()[0]
-            swept = run_sweep_cli(overrides, workers, Path(tmp) / f"w{workers}.zarr")
-            result[f"wall_s_{workers}_workers"] = round(swept["wall_s"], 2)
+            if args.warm:
+                wall = warm_cluster_sweep_s(overrides, workers, args.repeats, Path(tmp))
+            else:
+                wall = run_sweep_cli(overrides, workers, Path(tmp) / f"w{workers}.zarr")["wall_s"]
+            result[f"wall_s_{workers}_workers"] = round(wall, 2)
             # other processes competing for the cores make the speed-up meaningless
             result[f"load_before_{workers}_workers"] = round(load, 2)
     result["speedup"] = round(result["wall_s_1_workers"] / result["wall_s_2_workers"], 3)
@@ -332,6 +359,10 @@ def main() -> None:
         action="store_true",
         help="scaling: the config's own duration and sample rate, not 0.5 s at 44.1 kHz",
     )
+    parser.add_argument(
+        "--warm", action="store_true", help="scaling: against a cluster that is already up"
+    )
+    parser.add_argument("--repeats", type=int, default=3, help="scaling --warm: timed sweeps")
     parser.add_argument("--tasks", type=int, default=2000, help="overhead: no-op tasks")
     parser.add_argument("--batch-cells", type=int, default=300, help="overhead: cells a task")
     args = parser.parse_args()

@@ -284,6 +284,54 @@ def test_local_cluster_with_two_workers_equals_serial(tmp_path: Path) -> None:
         np.testing.assert_array_equal(a[name].values, b[name].values)
 
 
+STARTED = __import__("threading").Event()
+
+
+def mark_started(x: int) -> int:
+    """A task that says it ran (in-process clients only) and then takes a while."""
+    STARTED.set()
+    time.sleep(0.2)
+    return x
+
+
+def test_map_unordered_submits_before_it_is_iterated_and_close_cancels() -> None:
+    """The first tasks are out when map_unordered returns (the sweep writes its store while
+    they run); close() drops the rest."""
+    from distributed import Client
+
+    pulled: list[int] = []
+
+    def source():
+        for i in range(50):
+            pulled.append(i)
+            yield i
+
+    STARTED.clear()
+    with Client(processes=False, n_workers=1, threads_per_worker=1, dashboard_address=":0") as c:
+        results = executor.map_unordered(mark_started, source(), c)
+        assert STARTED.wait(timeout=60), "no task ran before the results were asked for"
+        assert pulled == [0, 1]  # two in flight per worker thread, the rest still unread
+        results.close()  # type: ignore[attr-defined]
+        deadline = time.monotonic() + 30
+        while c.futures and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert not c.futures
+    assert pulled == [0, 1]
+
+
+def test_a_refused_store_stops_the_work_handed_out_first(tmp_path: Path) -> None:
+    """With workers, a new store's cells go out before it is written; when writing it is
+    refused (a folder that is not a playmap store), the error stands and the folder is as it
+    was."""
+    folder = tmp_path / "notes"
+    folder.mkdir()
+    (folder / "a.txt").write_text("keep")
+    with pytest.raises(InputError, match="not a playmap store"):
+        sweep(SMOKE, folder, workers=2, overwrite=True, cell_fn=slow_toy_cell)
+    assert [p.name for p in folder.iterdir()] == ["a.txt"]
+    assert (folder / "a.txt").read_text() == "keep"
+
+
 def test_map_unordered_raises_a_task_error() -> None:
     with pytest.raises(ZeroDivisionError):
         list(executor.map_unordered(lambda x: 1 / x, [1, 0, 2], None))

@@ -2,8 +2,9 @@
 
 ``open_client`` gives a client of a local process cluster (one thread per worker process, since
 the kernels hold the GIL-free numba loop and each task is CPU bound) or of an existing
-scheduler. ``map_unordered`` submits tasks from a lazy iterable, keeps a bounded number in
-flight, and yields results as they finish. Without a client it runs the tasks one by one in
+scheduler. ``map_unordered`` submits tasks from a lazy iterable (the first ones at once, so
+they run while the caller gets on with other work), keeps a bounded number in flight, and
+yields results as they finish. Without a client it runs the tasks one by one in
 this process (the serial fallback used by tests and by ``--workers 0``).
 
 A small text progress renderer lives here too, so the library can draw progress without the
@@ -110,10 +111,17 @@ MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": 64 * 2**20, "MALLOC_TRIM_THRESHOLD_": 12
 
 
 def worker_threads(client: Any | None) -> int:
-    """Total worker threads of ``client`` (1 for the serial fallback)."""
+    """Total worker threads of ``client`` (1 for the serial fallback). For a local cluster,
+    the threads of the workers it asked for, even those still starting, so that work handed out
+    early is cut and queued for all of them."""
     if client is None:
         return 1
-    return max(1, sum(client.nthreads().values()))
+    threads = sum(client.nthreads().values())
+    spec = getattr(getattr(client, "cluster", None), "worker_spec", None)
+    if spec:
+        asked = sum(int(s.get("options", {}).get("nthreads", 1)) for s in spec.values())
+        threads = max(threads, asked)
+    return max(1, threads)
 
 
 def map_unordered(
@@ -126,6 +134,11 @@ def map_unordered(
 ) -> Iterator[R]:
     """Apply ``fn`` to each batch; yield the results in the order they finish.
 
+    With a client, the first tasks are submitted before this returns: they run (or wait for
+    workers that are still starting) while the caller does other work, such as writing the
+    store the results go to. ``close()`` on the returned iterator cancels what is still in
+    flight; so does an error, or the consumer stopping early.
+
     Parameters
     ----------
     fn
@@ -134,7 +147,8 @@ def map_unordered(
         Task inputs. The iterable is consumed lazily, only as slots free up, so a generator may
         size later batches from the timings of earlier results.
     client
-        A ``distributed.Client``; None runs every task here, one after another.
+        A ``distributed.Client``; None runs every task here, one after another, as the
+        iterator is consumed.
     progress
         Called with each result before it is yielded.
     in_flight_per_thread
@@ -148,12 +162,7 @@ def map_unordered(
         The first exception a task raises; the tasks still in flight are cancelled.
     """
     if client is None:
-        for batch in batches:
-            result = fn(batch)
-            if progress is not None:
-                progress(result)
-            yield result
-        return
+        return _map_serial(fn, batches, progress)
 
     from distributed import as_completed
 
@@ -167,20 +176,36 @@ def map_unordered(
         for batch in itertools.islice(source, max(0, wanted)):
             pending.add(client.submit(fn, batch, pure=False))
 
-    top_up()
-    try:
-        for fut in pending:
-            result = fut.result()
-            fut.release()
+    def stream() -> Iterator[R]:
+        try:
             top_up()
-            if progress is not None:
-                progress(result)
-            yield result
-    finally:
-        # on an error or when the consumer stops early: drop what is still queued
-        remaining = list(pending.futures) if hasattr(pending, "futures") else []
-        if remaining:
-            client.cancel(remaining)
+            yield None  # type: ignore[misc]  # primed: the first tasks are in flight
+            for fut in pending:
+                result = fut.result()
+                fut.release()
+                top_up()
+                if progress is not None:
+                    progress(result)
+                yield result
+        finally:
+            # on an error, close() or when the consumer stops early: drop what is still queued
+            remaining = list(pending.futures) if hasattr(pending, "futures") else []
+            if remaining:
+                client.cancel(remaining)
+
+    results = stream()
+    next(results)
+    return results
+
+
+def _map_serial(
+    fn: Callable[[T], R], batches: Iterable[T], progress: Callable[[R], None] | None
+) -> Iterator[R]:
+    for batch in batches:
+        result = fn(batch)
+        if progress is not None:
+            progress(result)
+        yield result
 
 
 class ProgressBar:

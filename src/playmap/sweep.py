@@ -398,7 +398,7 @@ def sweep_config(
     chunk_cells: int | None = None,
 ) -> SweepSummary:
     """Sweep an already loaded config (or grid) into the store ``out``."""
-    from playmap.io.store import ResultStore, choose_chunks, writer_lock
+    from playmap.io.store import ChunkLayout, ResultStore, choose_chunks, writer_lock
 
     start = time.perf_counter()
     if isinstance(config, SweepGrid):
@@ -412,12 +412,18 @@ def sweep_config(
         chunk_cells = int(min(MAX_CHUNK_CELLS, max(1, round(TARGET_CHUNK_S / est_cell_s))))
     chunks = choose_chunks(grid.shape, chunk_cells)
     early_client = _early_client(out, grid.sha256(), workers, scheduler, overwrite)
-    with writer_lock(out), early_client as early:
-        store, _created = ResultStore.open_or_create(
+
+    def open_store() -> ResultStore:
+        return ResultStore.open_or_create(
             out, grid_template(grid), chunks=chunks, overwrite=overwrite
-        )
+        )[0]
+
+    with writer_lock(out), early_client as early:
+        # a new store: hand out its cells first, and write it while the workers compute
+        # (a store to resume must be read first, for the cells it still lacks)
+        fresh = overwrite or not Path(out).exists()
         return _drive(
-            store,
+            ChunkLayout(grid.shape, chunks) if fresh else open_store(),
             make_batches=lambda cells, sizer, threads: _batches(
                 grid, cells, sizer, cell_fn or evaluate_cell, threads
             ),
@@ -427,6 +433,7 @@ def sweep_config(
             progress=progress,
             start=start,
             client=early,
+            open_store=open_store if fresh else None,
         )
 
 
@@ -469,11 +476,15 @@ def _drive(
     start: float,
     run_fn: Callable[[Any], BatchResult] = run_batch,
     client: Any | None = None,
+    open_store: Callable[[], Any] | None = None,
 ) -> SweepSummary:
     """Compute the pending chunks of ``store`` and write them as they complete.
 
     ``client``: an executor already started (:func:`_early_client`); without one, a client
-    is opened here if any work is left (or none, for ``workers = 0``).
+    is opened here if any work is left (or none, for ``workers = 0``). ``open_store``: the
+    store is not written yet; ``store`` is then its :class:`~playmap.io.store.ChunkLayout`
+    (every cell pending), and ``open_store()`` creates it once the first tasks are out, so
+    the workers compute while the driver writes the template.
     """
     from playmap import executor
 
@@ -485,6 +496,8 @@ def _drive(
     )
     total = int(np.prod(store.shape))
     resumed = total - len(cells)
+    if open_store is not None:
+        store = None
     sizer = BatchSizer(estimate_s_per_cell=estimate_s_per_cell)
     tasks = 0
     if len(cells):
@@ -498,18 +511,28 @@ def _drive(
         )
         try:
             with ctx as client:
-                executor.wait_for_workers(client)
                 threads = executor.worker_threads(client)
                 batches = make_batches(cells, sizer, threads)
-                for result in executor.map_unordered(run_fn, batches, client):
-                    tasks += 1
-                    sizer.observe(result)
-                    _absorb(store, buffers, result)
-                    bar.update(len(result.flats))
+                results = executor.map_unordered(run_fn, batches, client)
+                try:
+                    if store is None:
+                        assert open_store is not None
+                        store = open_store()
+                    executor.wait_for_workers(client)
+                    for result in results:
+                        tasks += 1
+                        sizer.observe(result)
+                        _absorb(store, buffers, result)
+                        bar.update(len(result.flats))
+                finally:
+                    results.close()  # type: ignore[attr-defined]
         finally:
             bar.close()
         if buffers:  # pragma: no cover - every chunk's cells were handed out
             raise RuntimeError(f"chunks {sorted(buffers)} were not completed")
+    if store is None:
+        assert open_store is not None
+        store = open_store()
     attrs = store.finalize()
     return SweepSummary(
         path=store.path,

@@ -1,8 +1,8 @@
 """Worker start-up: load playmap's compiled code in the background (a ``distributed`` preload).
 
-A fresh worker process spends about 0.75 s before its first cell: importing playmap (most of it
-``scipy.optimize``, for the loss-filter design) and loading the kernels' machine code from
-numba's cache. The local clusters of :func:`playmap.executor.open_client` name this module as
+A fresh worker process spends about half a second before its first cell: importing playmap
+(numba, and the part of scipy it brings) and loading the kernels' machine code from numba's
+cache. The local clusters of :func:`playmap.executor.open_client` name this module as
 their workers' preload, so that time passes while the driver is still writing the store's
 template. The work runs in a thread: the worker registers at once (a cold cache, which
 compiles for about a minute, would otherwise hold up its start), and a task that arrives

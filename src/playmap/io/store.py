@@ -77,7 +77,49 @@ def chunk_regions(shape: tuple[int, ...], chunks: tuple[int, ...]) -> list[tuple
     return [tuple(r) for r in itertools.product(*ranges)]
 
 
-class ResultStore:
+class ChunkLayout:
+    """The chunk grid of a store: which cells each chunk holds, and where a cell sits.
+
+    Pure arithmetic on ``shape`` and ``chunks``, so the sweep can hand out the cells of a
+    store it has not written yet (:class:`ResultStore` is a layout with the data on disk).
+    """
+
+    def __init__(self, shape: tuple[int, ...], chunks: tuple[int, ...]) -> None:
+        self.shape: tuple[int, ...] = tuple(int(n) for n in shape)
+        self.chunks: tuple[int, ...] = tuple(int(c) for c in chunks)
+        self.regions = chunk_regions(self.shape, self.chunks)
+
+    def pending_regions(self) -> list[int]:
+        """Numbers of the chunks (into :attr:`regions`) that still hold cells to compute: all
+        of them, for a store not yet written."""
+        return list(range(len(self.regions)))
+
+    def region_cells(self, region: int) -> np.ndarray:
+        """C-order flat numbers of the cells of chunk ``region``, in C order (int64)."""
+        grids = np.meshgrid(
+            *(np.arange(s.start, s.stop) for s in self.regions[region]), indexing="ij"
+        )
+        return np.ravel_multi_index(tuple(g.ravel() for g in grids), self.shape).astype(np.int64)
+
+    def regions_of(self, flats: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
+        """The chunk holding each cell of ``flats`` (C-order numbers) and each cell's index
+        inside its chunk: ``(regions, local)``, int64 arrays, ``local`` one per axis."""
+        index = np.unravel_index(np.asarray(flats, dtype=np.int64), self.shape)
+        chunk_index = tuple(i // c for i, c in zip(index, self.chunks, strict=True))
+        n_chunks = tuple(math.ceil(n / c) for n, c in zip(self.shape, self.chunks, strict=True))
+        regions = np.ravel_multi_index(chunk_index, n_chunks).astype(np.int64)
+        local = tuple(
+            (i - ci * c).astype(np.int64)
+            for i, ci, c in zip(index, chunk_index, self.chunks, strict=True)
+        )
+        return regions, local
+
+    def region_shape(self, region: int) -> tuple[int, ...]:
+        """Shape of chunk ``region`` (edge chunks may be smaller)."""
+        return tuple(s.stop - s.start for s in self.regions[region])
+
+
+class ResultStore(ChunkLayout):
     """A playmap zarr store opened for writing by the sweep driver.
 
     Use :meth:`open_or_create`; then :meth:`pending_regions`, :meth:`write_region` per chunk
@@ -103,14 +145,12 @@ class ResultStore:
             int(k): v for k, v in json.loads(self.attrs.get("failures", "{}")).items()
         }
         done = self._group[schema.DONE]
-        self.shape: tuple[int, ...] = tuple(int(n) for n in done.shape)
-        self.chunks: tuple[int, ...] = tuple(int(c) for c in done.chunks)
+        super().__init__(tuple(done.shape), tuple(done.chunks))
         self.dims: tuple[str, ...] = tuple(done.attrs.get("_ARRAY_DIMENSIONS", ()))
         for name in schema.STORE_VARIABLES:
             arr = self._group[name]
             if tuple(arr.shape) != self.shape or tuple(arr.chunks) != self.chunks:
                 raise PlaymapError(f"{self.path}: variable {name!r} is not chunked like 'done'")
-        self.regions = chunk_regions(self.shape, self.chunks)
 
     # -- opening ------------------------------------------------------------------------------
     @classmethod
@@ -180,30 +220,6 @@ class ResultStore:
         """Numbers of the chunks (into :attr:`regions`) that still hold cells to compute."""
         done = self.done_mask()
         return [i for i, region in enumerate(self.regions) if not bool(done[region].all())]
-
-    def region_cells(self, region: int) -> np.ndarray:
-        """C-order flat numbers of the cells of chunk ``region``, in C order (int64)."""
-        grids = np.meshgrid(
-            *(np.arange(s.start, s.stop) for s in self.regions[region]), indexing="ij"
-        )
-        return np.ravel_multi_index(tuple(g.ravel() for g in grids), self.shape).astype(np.int64)
-
-    def regions_of(self, flats: np.ndarray) -> tuple[np.ndarray, tuple[np.ndarray, ...]]:
-        """The chunk holding each cell of ``flats`` (C-order numbers) and each cell's index
-        inside its chunk: ``(regions, local)``, int64 arrays, ``local`` one per axis."""
-        index = np.unravel_index(np.asarray(flats, dtype=np.int64), self.shape)
-        chunk_index = tuple(i // c for i, c in zip(index, self.chunks, strict=True))
-        n_chunks = tuple(math.ceil(n / c) for n, c in zip(self.shape, self.chunks, strict=True))
-        regions = np.ravel_multi_index(chunk_index, n_chunks).astype(np.int64)
-        local = tuple(
-            (i - ci * c).astype(np.int64)
-            for i, ci, c in zip(index, chunk_index, self.chunks, strict=True)
-        )
-        return regions, local
-
-    def region_shape(self, region: int) -> tuple[int, ...]:
-        """Shape of chunk ``region`` (edge chunks may be smaller)."""
-        return tuple(s.stop - s.start for s in self.regions[region])
 
     # -- writing ------------------------------------------------------------------------------
     def write_region(

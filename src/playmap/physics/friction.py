@@ -9,7 +9,6 @@ the thermal law gives it as a function of the contact temperature (C). See
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import PchipInterpolator
 
 from playmap.config import FrictionConfig, ThermalParams
 
@@ -48,6 +47,8 @@ def curve_params(friction: FrictionConfig) -> np.ndarray:
             ]
         )
     if law == "tabulated":
+        from scipy.interpolate import PchipInterpolator  # only tables need it (and it is slow)
+
         dv, mu = friction.table()
         grid = np.linspace(0.0, dv[-1], TABLE_POINTS)
         values = PchipInterpolator(np.asarray(dv), np.asarray(mu))(grid)
@@ -69,6 +70,8 @@ def curve_mu(friction: FrictionConfig, dv_m_s: np.ndarray) -> np.ndarray:
             + friction.exp_c
         )
     if friction.law == "tabulated":
+        from scipy.interpolate import PchipInterpolator
+
         dv, mu = friction.table()
         return np.asarray(PchipInterpolator(np.asarray(dv), np.asarray(mu))(np.minimum(s, dv[-1])))
     raise ValueError("the thermal law has no steady curve; use thermal_mu")

@@ -15,7 +15,6 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from scipy.optimize import brentq, least_squares
 
 from playmap.errors import InputError
 
@@ -47,8 +46,12 @@ def design_loss_filter(
 ) -> OnePole:
     """One-pole reflection filter with ``-ln|H|`` = the given losses (nepers) at f0 and f_ref.
 
-    Cached (a root search, about half a millisecond; every cell of a sweep and every run of a
-    diagnosis asks for the same few filters)."""
+    With ``g = 1``, ``|H|^2 = (1 - a)^2 / (1 - 2 a cos w + a^2)``, so the loss difference
+    ``T`` between f0 and f_ref fixes the pole by a quadratic, ``a^2 - 2 p a + 1 = 0`` with
+    ``p = (E cos w0 - cos wr) / (E - 1)``, ``E = e^{2T}``: its root inside (0, 1) is
+    ``1 / (p + sqrt(p^2 - 1))``, computed from ``p - 1``. (A closed form: a root search would
+    import ``scipy.optimize`` into every worker, a quarter of a second of its start.) Cached:
+    every cell of a sweep and every run of a diagnosis asks for the same few filters."""
     w0 = 2.0 * math.pi * f0_hz / fs_hz
     wr = 2.0 * math.pi * f_ref_hz / fs_hz
     target = loss_ref_np - loss_f0_np
@@ -68,7 +71,10 @@ def design_loss_filter(
                 "the requested high-frequency loss cannot be realised at this sample rate; "
                 "raise the Q at the reference frequency or the sample rate",
             )
-        a = brentq(excess, 0.0, hi, xtol=1e-14)
+        # p - 1 from 1 - cos w = 2 sin^2(w/2) and expm1: exact to rounding as a -> 1
+        e_1 = math.expm1(2.0 * target)
+        q = (2.0 * math.sin(0.5 * wr) ** 2 - (e_1 + 1.0) * 2.0 * math.sin(0.5 * w0) ** 2) / e_1
+        a = 1.0 / (1.0 + q + math.sqrt(max(q * (q + 2.0), 0.0)))
     h0 = abs(complex(onepole_response(a, 1.0, w0)))
     g = math.exp(-loss_f0_np) / h0
     if g > 1.0:
@@ -153,6 +159,8 @@ def design_dispersion(
     """
     if inharmonicity <= 0.0:
         return Dispersion(0, 0.0, 0.0)
+    from scipy.optimize import least_squares  # only stiff strings need it
+
     n = np.arange(1, n_partials + 1, dtype=float)
     fn = n * f0_hz * np.sqrt(1.0 + inharmonicity * n**2)
     keep = fn < 0.4 * fs_hz
