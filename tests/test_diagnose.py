@@ -298,6 +298,60 @@ def test_decision_names_the_best_and_the_candidates_it_cannot_be_told_from():
     assert decide([tiny, worse], noise).best_effect == "none"
 
 
+class _FrictionOnlyEvaluator:
+    """A stand-in evaluator whose every run's loss is |mu_s - 1|: only friction matters."""
+
+    n_runs = 6
+
+    def __init__(self) -> None:
+        from playmap.diagnose.residual import weight_vector
+
+        self.simulations = 0
+        self.weights = weight_vector()
+
+    def key_for(self, space, base, u):
+        return (space.name, tuple(np.round(np.asarray(u, dtype=float), 10)))
+
+    def components(self, key, config, runs):
+        self.simulations += len(runs)
+        return np.full((len(runs), 6), abs(config.friction.mu_s - 1.0))
+
+    def losses(self, key, config, runs):
+        return self.components(key, config, runs).mean(axis=1)
+
+
+def test_the_base_model_gets_the_friction_any_candidate_found():
+    """A candidate that wins only by better friction (its effect does nothing) loses its
+    improvement once the base model is offered that friction, chosen on training runs."""
+    import types
+
+    from playmap.diagnose.search import rescore, transfer_base
+
+    ev = _FrictionOnlyEvaluator()
+    calibration = types.SimpleNamespace(config=sim_config({"friction.mu_s": 0.8}))
+    folds = [np.array([0, 3]), np.array([1, 4]), np.array([2, 5])]
+    friction = {"mu_d_over_mu_s": 0.4, "v0_m_s": 0.12}
+
+    def fitted(effect, mu_s, extra=()):
+        r = _result(effect, np.full(6, abs(mu_s - 1.0)))
+        params = [{"mu_s": mu_s, **friction, **dict(extra)} for _ in folds]
+        return dataclasses.replace(r, fold_params=params)
+
+    base = fitted("none", 0.8)
+    lucky = fitted("bow_hair_compliance", 0.97, {"stiffness_n_m": 4.8e5})
+    worse = fitted("torsion", 0.5, {"impedance_ratio": 3.0})
+    reference = np.full(6, 0.2)
+    moved = transfer_base(ev, calibration, folds, base, [worse, lucky], reference)
+    np.testing.assert_allclose(moved.run_losses, 0.03, atol=1e-12)
+    assert [p["mu_s"] for p in moved.fold_params] == pytest.approx([0.97] * 3)
+    assert moved.improvement == pytest.approx(0.17)
+    assert rescore(lucky, moved.run_losses, 0).improvement == pytest.approx(0.0, abs=1e-12)
+    assert rescore(worse, moved.run_losses, 0).improvement == pytest.approx(-0.47)
+    # a base fit that is already the best keeps its own friction
+    kept = transfer_base(ev, calibration, folds, lucky, [base, worse], reference)
+    assert [p["mu_s"] for p in kept.fold_params] == pytest.approx([0.97] * 3)
+
+
 def test_a_none_verdict_says_how_many_runs_would_resolve_the_leading_candidate():
     import dataclasses as dc
 

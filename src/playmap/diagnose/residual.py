@@ -396,8 +396,9 @@ class ResidualConfig:
             "first_slip_time": 0.2,
             "first_slip_level": 0.2,
             "first_slip_drop": 0.15,
-            "pre_helmholtz": 0.05,
-            "regime": 0.1,
+            # reported, not scored: both flip under sensitive dependence (see reasons)
+            "pre_helmholtz": 0.0,
+            "regime": 0.0,
         }
     )
     #: raw value at which a component saturates
@@ -430,10 +431,13 @@ class ResidualConfig:
             "friction of a slip that has not yet heated the rosin, so thermal friction (whose "
             "steady slips are hotter and weaker) cannot be mimicked by one friction curve; "
             "saturates at a log-ratio of 0.2",
-            "pre_helmholtz": "Guettler's transient measure; speckly under sensitive dependence, "
-            "so weighted least; saturates at 12 periods",
-            "regime": "whether the steady regime agrees: the playability map itself, but "
-            "speckly next to regime boundaries, so weighted low",
+            "pre_helmholtz": "Guettler's transient measure; reported but weighted 0: it flips "
+            "under sensitive dependence (the generator's own model, its discretisation alone "
+            "changed from 88.2 to 44.1 kHz, scored 0.19-0.39 on it, against 0 at 88.2 kHz); "
+            "saturates at 12 periods",
+            "regime": "whether the steady regime agrees: the playability map itself, reported "
+            "but weighted 0: next to regime boundaries it flips with the discretisation alone "
+            "(0.06-0.19 for the generator's own model at 44.1 kHz, 0 at 88.2 kHz)",
         }
     )
 

@@ -16,6 +16,7 @@ error moves when nothing physical changes). Otherwise the answer is ``none``.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -629,13 +630,98 @@ def run_search(
             f"base model: held-out error {base.error_after:.4f} (in-sample "
             f"{float(np.mean(fitted)):.4f})"
         )
-    results = []
-    for cand in candidates:
-        res = fit(cand, base.run_losses)
-        if log is not None:
+    results = [fit(cand, base.run_losses) for cand in candidates]
+    base = transfer_base(evaluator, calibration, folds, base, results, fitted)
+    if log is not None:
+        log(f"base model, with the candidates' friction tried: held-out {base.error_after:.4f}")
+    results = [rescore(res, base.run_losses, seed) for res in results]
+    if log is not None:
+        for res in results:
             log(
-                f"{cand.name}: held-out error {res.error_after:.4f} "
+                f"{res.effect}: held-out error {res.error_after:.4f} "
                 f"(improvement {res.improvement:+.4f} +- {res.improvement_se:.4f})"
             )
-        results.append(res)
     return results, base
+
+
+#: Friction values of any candidate's fit, as a base model (bounds wide enough never to clip).
+_TRANSFER_SPACE = ParamSpace(
+    "none",
+    (
+        Param("mu_s", "friction.mu_s", 1e-3, 10.0, log=True),
+        Param("mu_d_over_mu_s", "friction.mu_d", 0.01, 0.99, relative_to="friction.mu_s"),
+        Param("v0_m_s", "friction.v0_m_s", 1e-3, 10.0, log=True),
+    ),
+    fixed=(("friction.law", "hyperbolic"),),
+)
+
+
+def transfer_base(
+    evaluator: Evaluator,
+    calibration: Calibration,
+    folds: Sequence[np.ndarray],
+    base: CandidateResult,
+    results: Sequence[CandidateResult],
+    reference_losses: np.ndarray,
+) -> CandidateResult:
+    """The base model's fold fits, each replaced by the best *training* fit among its own and
+    every candidate's friction parameters with the effect switched off.
+
+    Every candidate searches the friction parameters too, with a larger population than the
+    base model's own fit (its effect's parameters add dimensions), so a candidate could win
+    by finding better friction rather than by its effect: on the project's control session a
+    stiff, nearly absent hair spring "improved" the held-out error by 0.05 this way. Offering
+    the base model those friction values, chosen on the training runs alone, gives it the same
+    search effort; what an effect keeps over that is its own. ``reference_losses``: the
+    calibrated base's in-sample per-run losses (what the base's ``improvement`` is against).
+    """
+    n = evaluator.n_runs
+    all_runs = tuple(range(n))
+    start = evaluator.simulations
+    held_losses = np.full(n, np.nan)
+    held_comps = np.ones((n, len(COMPONENTS)))
+    train_errors: list[float] = []
+    fold_params: list[dict[str, float]] = []
+    for k, test in enumerate(folds):
+        train = tuple(i for i in all_runs if i not in set(test.tolist()))
+        options = [base.fold_params[k]] + [
+            r.fold_params[k] for r in results if len(r.fold_params) > k
+        ]
+        best: tuple[float, np.ndarray] | None = None
+        for values in options:
+            u = np.array([p.coord(values[p.name]) for p in _TRANSFER_SPACE.params])
+            config = _TRANSFER_SPACE.config(calibration.config, u)
+            key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+            err = float(np.mean(evaluator.losses(key, config, train)))
+            if best is None or err < best[0] - 1e-12:
+                best = (err, u)
+        assert best is not None
+        err, u = best
+        config = _TRANSFER_SPACE.config(calibration.config, u)
+        key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+        comps = evaluator.components(key, config, tuple(test.tolist()))
+        held_comps[test] = comps
+        held_losses[test] = run_losses(comps, evaluator.weights)
+        train_errors.append(err)
+        fold_params.append(_TRANSFER_SPACE.values(u))
+    d = reference_losses - held_losses
+    return dataclasses.replace(
+        base,
+        error_after=float(np.mean(held_losses)),
+        error_train=float(np.mean(train_errors)),
+        improvement=float(np.mean(d)),
+        improvement_se=_bootstrap_se(d, 0),
+        run_losses=held_losses,
+        components=held_comps,
+        evaluations=base.evaluations + evaluator.simulations - start,
+        fold_params=fold_params,
+    )
+
+
+def rescore(result: CandidateResult, base_losses: np.ndarray, seed: int) -> CandidateResult:
+    """``result``'s improvement and its bootstrap SE against the base model's held-out
+    per-run losses ``base_losses``."""
+    d = base_losses - result.run_losses
+    return dataclasses.replace(
+        result, improvement=float(np.mean(d)), improvement_se=_bootstrap_se(d, seed)
+    )
