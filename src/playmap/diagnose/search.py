@@ -20,6 +20,7 @@ import dataclasses
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -687,18 +688,16 @@ def transfer_base(
         options = [base.fold_params[k]] + [
             r.fold_params[k] for r in results if len(r.fold_params) > k
         ]
-        best: tuple[float, np.ndarray] | None = None
+        best: tuple[float, np.ndarray, SimConfig, Any] | None = None
         for values in options:
             u = np.array([p.coord(values[p.name]) for p in _TRANSFER_SPACE.params])
             config = _TRANSFER_SPACE.config(calibration.config, u)
             key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
             err = float(np.mean(evaluator.losses(key, config, train)))
             if best is None or err < best[0] - 1e-12:
-                best = (err, u)
+                best = (err, u, config, key)
         assert best is not None
-        err, u = best
-        config = _TRANSFER_SPACE.config(calibration.config, u)
-        key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+        err, u, config, key = best
         comps = evaluator.components(key, config, tuple(test.tolist()))
         held_comps[test] = comps
         held_losses[test] = run_losses(comps, evaluator.weights)
