@@ -325,6 +325,12 @@ class CandidateResult:
     fold_params: list[dict[str, float]] = field(default_factory=list)
 
 
+def _training_runs(all_runs: tuple[int, ...], test: np.ndarray) -> tuple[int, ...]:
+    """The runs of ``all_runs`` not held out in ``test``."""
+    held = set(test.tolist())
+    return tuple(i for i in all_runs if i not in held)
+
+
 def _bootstrap_se(d: np.ndarray, seed: int, n_boot: int = 2000) -> float:
     if d.size < 2:
         return math.inf
@@ -380,7 +386,7 @@ def try_candidate(
     fits: list[np.ndarray] = []
     train_errors: list[float] = []
     for k, test in enumerate(folds):
-        train = tuple(i for i in all_runs if i not in set(test.tolist()))
+        train = _training_runs(all_runs, test)
         objective, mapper = evaluator.space_objective(space, calibration.config, train)
         x, f, _ = differential_evolution(
             objective,
@@ -632,7 +638,7 @@ def run_search(
             f"{float(np.mean(fitted)):.4f})"
         )
     results = [fit(cand, base.run_losses) for cand in candidates]
-    base = transfer_base(evaluator, calibration, folds, base, results, fitted)
+    base = transfer_base(evaluator, calibration, folds, base, results, fitted, seed=seed)
     if log is not None:
         log(f"base model, with the candidates' friction tried: held-out {base.error_after:.4f}")
     results = [rescore(res, base.run_losses, seed) for res in results]
@@ -664,6 +670,8 @@ def transfer_base(
     base: CandidateResult,
     results: Sequence[CandidateResult],
     reference_losses: np.ndarray,
+    *,
+    seed: int = 0,
 ) -> CandidateResult:
     """The base model's fold fits, each replaced by the best *training* fit among its own and
     every candidate's friction parameters with the effect switched off.
@@ -674,7 +682,8 @@ def transfer_base(
     stiff, nearly absent hair spring "improved" the held-out error by 0.05 this way. Offering
     the base model those friction values, chosen on the training runs alone, gives it the same
     search effort; what an effect keeps over that is its own. ``reference_losses``: the
-    calibrated base's in-sample per-run losses (what the base's ``improvement`` is against).
+    calibrated base's in-sample per-run losses (what the base's ``improvement`` is against);
+    ``seed``: of its bootstrap, as in :func:`try_candidate`.
     """
     n = evaluator.n_runs
     all_runs = tuple(range(n))
@@ -684,7 +693,7 @@ def transfer_base(
     train_errors: list[float] = []
     fold_params: list[dict[str, float]] = []
     for k, test in enumerate(folds):
-        train = tuple(i for i in all_runs if i not in set(test.tolist()))
+        train = _training_runs(all_runs, test)
         options = [base.fold_params[k]] + [
             r.fold_params[k] for r in results if len(r.fold_params) > k
         ]
@@ -703,18 +712,16 @@ def transfer_base(
         held_losses[test] = run_losses(comps, evaluator.weights)
         train_errors.append(err)
         fold_params.append(_TRANSFER_SPACE.values(u))
-    d = reference_losses - held_losses
-    return dataclasses.replace(
+    moved = dataclasses.replace(
         base,
         error_after=float(np.mean(held_losses)),
         error_train=float(np.mean(train_errors)),
-        improvement=float(np.mean(d)),
-        improvement_se=_bootstrap_se(d, 0),
         run_losses=held_losses,
         components=held_comps,
         evaluations=base.evaluations + evaluator.simulations - start,
         fold_params=fold_params,
     )
+    return rescore(moved, reference_losses, seed)
 
 
 def rescore(result: CandidateResult, base_losses: np.ndarray, seed: int) -> CandidateResult:
