@@ -1,8 +1,9 @@
 """Wall time of ``playmap diagnose`` on a 48-run session (issue: under 10 minutes on 2 cores).
 
 Writes a session of 48 runs (6 forces x 8 accelerations, cello D, beta 0.0899, 0.1 m/s,
-0.6 s at 44.1 kHz) made with the project's simulator and sensor model (friction unlike the
-defaults, a hidden effect, noise, low-pass, hum, DC; nothing in the folder names the effect),
+0.6 s recorded at 44.1 kHz, the physics simulated at 176.4 kHz) made with the project's
+simulator and sensor model (friction unlike the defaults, a hidden effect, noise, low-pass,
+hum, DC; nothing in the folder names the effect),
 then times the whole ``playmap diagnose SESSION --report ... --workers 2`` command (start-up,
 cluster, every stage, report and figures). Prints one JSON line: wall time, the report's own
 stage timings, the verdict, and the run simulations it took.
@@ -43,15 +44,17 @@ def write_session(root: Path, effect: str, runs: int, duration_s: float, seed: i
     """The benchmark's session folder (the first ``runs`` of the force x acceleration grid)."""
     from playmap.config import SimConfig, build
     from playmap.sensor import SensorModel
-    from playmap.testing import write_simulated_session
+    from playmap.testing import TRUTH_RATE_HZ, write_simulated_session
 
     data = SimConfig().to_dict()
-    data["simulation"]["sample_rate_hz"] = 44100.0
+    data["simulation"]["sample_rate_hz"] = TRUTH_RATE_HZ  # the physics; recorded at 44.1 kHz
     data["friction"].update(FRICTION)
     for name, values in EFFECTS[effect].items():
         data["effects"][name].update(values)
     truth = build(SimConfig, data)
-    sensor = SensorModel(cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01)
+    sensor = SensorModel(
+        sample_rate_hz=44100.0, cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01
+    )
     gestures = [(f, a) for f in FORCES_N for a in ACCELS_M_S2][:runs]
     return write_simulated_session(
         root,

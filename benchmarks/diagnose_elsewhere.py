@@ -6,7 +6,7 @@ the nearest stand-in the project can make for itself: sessions written by a gene
 physics and measurement chain differ from the model's in every way the model does not fit:
 
 - friction: the Smith-Woodhouse *exponential* curve (the model fits a hyperbolic one);
-- discretisation: simulated at 88.2 kHz and resampled to 44.1 kHz (the model runs at 44.1);
+- discretisation: simulated at 176.4 kHz and resampled to 44.1 kHz (the model runs at 88.2);
 - losses: Q 350 for the first partial and 90 at 2 kHz (the model assumes 500 and 120);
 - sensor: 2nd-order roll-off at 4.5 kHz, 35 dB SNR, a negative DC offset, 2 % hum;
 - effect parameters off the model's defaults (torsion: impedance ratio 5, speed ratio 4.5,
@@ -41,7 +41,7 @@ from typing import Any
 
 #: The generator's base physics (dotted config paths), unlike the model's.
 GENERATOR: dict[str, Any] = {
-    "simulation.sample_rate_hz": 88200.0,
+    "simulation.sample_rate_hz": 176400.0,
     "friction.law": "exponential",
     "string.q_first": 350.0,
     "string.q_ref": 90.0,

@@ -18,7 +18,7 @@ import pytest
 
 from playmap.config import SimConfig, load_sweep_config
 from playmap.errors import InputError
-from playmap.testing import sim_config, write_session, write_simulated_session
+from playmap.testing import TRUTH_RATE_HZ, sim_config, write_session, write_simulated_session
 
 F0_HZ = 146.8
 FS_HZ = 44100.0
@@ -50,10 +50,12 @@ HIDDEN = {
 
 
 def _sensor():
-    """The measurement chain: the project's sensor model if present, else a local stand-in."""
+    """The measurement chain: a 6 kHz roll-off, noise, hum and an offset, sampled at 44.1 kHz."""
     from playmap.sensor import SensorModel
 
-    return SensorModel(cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01)
+    return SensorModel(
+        sample_rate_hz=FS_HZ, cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01
+    )
 
 
 def _config(overrides: dict) -> SimConfig:
@@ -68,10 +70,11 @@ def make_session(
     forces: tuple[float, ...] = FORCES_N,
     accels: tuple[float, ...] = ACCELS_M_S2,
 ) -> Path:
-    """A session of the hidden ``effect``: every force x acceleration (16 runs by default)."""
+    """A session of the hidden ``effect``: every force x acceleration (16 runs by default),
+    its physics simulated at ``TRUTH_RATE_HZ`` and recorded at 44.1 kHz."""
     return write_simulated_session(
         root,
-        _config({**FRICTION, **HIDDEN[effect]}),
+        sim_config({**FRICTION, **HIDDEN[effect], "simulation.sample_rate_hz": TRUTH_RATE_HZ}),
         [(f, a) for f in forces for a in accels],
         _sensor(),
         seed=seed,

@@ -33,6 +33,11 @@ if TYPE_CHECKING:
 #: Signal formats :func:`write_session` can write: suffix and sample encoding.
 SIGNAL_FORMATS = ("wav16", "wav24", "wav32", "wav8", "wavf32", "npy", "csv")
 
+#: Rate at which the simulated sessions' physics runs, Hz, before the sensor samples it (at
+#: 44.1 kHz): four times finer than the recording and twice the diagnosis's default model
+#: rate, so that, as with a real string, the model's grid is not the recording's physics.
+TRUTH_RATE_HZ = 176400.0
+
 _DEFAULT_INSTRUMENT: dict[str, Any] = {"string": {"f0_hz": 146.8, "z0_kg_s": 0.55}}
 
 

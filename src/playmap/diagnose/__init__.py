@@ -94,12 +94,20 @@ def _stage_bar(
             evaluator.on_simulated = None
 
 
+#: The default model rate is at least this, Hz. A recorded string moves in continuous time;
+#: at 44.1 kHz the model's own discretisation (delays, the friction solve once a sample) leaves
+#: a residual as large as the effects sought (``docs/design/residual-metric.md``, "The model
+#: finer than the recordings").
+MIN_MODEL_RATE_HZ = 80000.0
+
+
 def _model_rate(rates: list[float], betas: list[float], f0_hz: float) -> float:
-    """Model sample rate: the recordings' most common rate, doubled until every bow position
-    has a bow-bridge round trip of at least 4 samples (the kernel's minimum)."""
+    """Model sample rate: the recordings' most common rate, doubled until it reaches
+    :data:`MIN_MODEL_RATE_HZ` and every bow position has a bow-bridge round trip of at least 4
+    samples (the kernel's minimum): 88.2 kHz for 44.1 kHz recordings, 96 kHz for 48 kHz."""
     values, counts = np.unique(np.round(rates, 6), return_counts=True)
     fs = float(values[int(np.argmax(counts))])
-    while min(betas) * fs / f0_hz < MIN_BRIDGE_DELAY_SAMPLES:
+    while fs < MIN_MODEL_RATE_HZ or min(betas) * fs / f0_hz < MIN_BRIDGE_DELAY_SAMPLES:
         fs *= 2.0
     return fs
 
@@ -203,8 +211,8 @@ def diagnose(
     bars : also draw a progress bar per stage (default: with ``progress`` on a terminal).
     seed : seed of every random choice (folds, optimiser, perturbations, bootstrap).
     folds : cross-validation folds over runs (2-3 for 12-24 runs).
-    sample_rate_hz : model sample rate, Hz (default: the recordings' rate, see
-        :func:`_model_rate`).
+    sample_rate_hz : model sample rate, Hz (default: the recordings' rate doubled up to at
+        least 80 kHz, see :func:`_model_rate`).
     features, residual : feature and residual settings.
     budget : scales the optimisers' iteration counts (1 = default).
 
