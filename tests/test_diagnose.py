@@ -223,6 +223,20 @@ def test_a_model_rate_too_coarse_for_the_bow_position_is_refused_first(tmp_path,
     assert not report.exists()
 
 
+def test_the_default_model_rate_is_finer_than_common_recordings():
+    from playmap.diagnose import _model_rate
+
+    f0_hz = 146.8
+    assert _model_rate([44100.0] * 3 + [48000.0], [0.1], f0_hz) == 88200.0  # the common rate
+    assert _model_rate([48000.0], [0.1], f0_hz) == 96000.0
+    assert _model_rate([96000.0], [0.1], f0_hz) == 96000.0  # already fine enough
+    assert _model_rate([22050.0], [0.1], f0_hz) == 88200.0
+    # a bow position so near the bridge that 88.2 kHz gives a round trip under 4 samples
+    beta = 3.0 * f0_hz / 88200.0
+    fs = _model_rate([44100.0], [beta, 0.1], f0_hz)
+    assert fs == 176400.0 and beta * fs / f0_hz >= 4.0
+
+
 def test_cli_help_lists_the_diagnose_options():
     from typer.testing import CliRunner
 

@@ -69,8 +69,9 @@ def diagnose_command(
         typer.Option(
             "--model-rate-hz",
             min=1.0,
-            help="Sample rate of the model's simulations, Hz (default: see the diagnosis "
-            "design note; every bow position needs a bow-bridge round trip of 4 samples).",
+            help="Sample rate of the model's simulations, Hz (default: the recordings' rate "
+            "doubled up to at least 80 kHz; every bow position needs a bow-bridge round trip "
+            "of 4 samples).",
             show_default=False,
         ),
     ] = None,
