@@ -94,10 +94,11 @@ def _stage_bar(
             evaluator.on_simulated = None
 
 
-#: The default model rate is at least this, Hz. A recorded string moves in continuous time;
-#: at 44.1 kHz the model's own discretisation (delays, the friction solve once a sample) leaves
-#: a residual as large as the effects sought (``docs/design/residual-metric.md``, "The model
-#: finer than the recordings").
+#: The default model rate is at least this, Hz. A recorded string moves in continuous time,
+#: and the model's dynamics move with its time step about as much as with an effect; on
+#: sessions whose physics runs finer than both rates, a model at 88.2 kHz named more hidden
+#: effects than one at the recordings' 44.1 kHz (``docs/design/residual-metric.md``, "The
+#: model finer than the recordings").
 MIN_MODEL_RATE_HZ = 80000.0
 
 
