@@ -24,53 +24,25 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
 
-#: The hidden "instrument": friction unlike the model defaults (0.8, 0.3, 0.2 m/s).
-FRICTION = {"mu_s": 1.0, "mu_d": 0.4, "v0_m_s": 0.12}
-#: Each hidden effect as ``--set`` style (section path, value) pairs.
-EFFECTS: dict[str, dict[str, Any]] = {
-    "none": {},
-    "torsion": {"torsion": {"enabled": True}},
-    "thermal": {"thermal": {"enabled": True}},
-    "contact_growth": {"contact_growth": {"enabled": True, "growth": 0.3}},
-    "bow_hair_compliance": {"bow_hair_compliance": {"enabled": True, "stiffness_n_m": 1.5e4}},
-}
 FORCES_N = (0.3, 0.4, 0.55, 0.7, 0.9, 1.1)
 ACCELS_M_S2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6)
 
 
 def write_session(root: Path, effect: str, runs: int, duration_s: float, seed: int) -> Path:
-    """The benchmark's session folder (the first ``runs`` of the force x acceleration grid)."""
-    from playmap.config import SimConfig, build
-    from playmap.sensor import SensorModel
-    from playmap.testing import TRUTH_RATE_HZ, write_simulated_session
+    """The benchmark's session folder (the first ``runs`` of the force x acceleration grid),
+    from the test bowing machine of ``playmap.testing`` (its friction, effects and sensor)."""
+    from playmap.testing import write_machine_session
 
-    data = SimConfig().to_dict()
-    data["simulation"]["sample_rate_hz"] = TRUTH_RATE_HZ  # the physics; recorded at 44.1 kHz
-    data["friction"].update(FRICTION)
-    for name, values in EFFECTS[effect].items():
-        data["effects"][name].update(values)
-    truth = build(SimConfig, data)
-    sensor = SensorModel(
-        sample_rate_hz=44100.0, cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01
-    )
     gestures = [(f, a) for f in FORCES_N for a in ACCELS_M_S2][:runs]
-    return write_simulated_session(
-        root,
-        truth,
-        gestures,
-        sensor,
-        seed=seed,
-        beta=0.0899,
-        bow_speed_m_s=0.1,
-        duration_s=duration_s,
-    )
+    return write_machine_session(root, effect, gestures, seed=seed, duration_s=duration_s)
 
 
 def main() -> None:
+    from playmap.testing import MACHINE_EFFECTS
+
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--effect", default="torsion", choices=sorted(EFFECTS))
+    parser.add_argument("--effect", default="torsion", choices=sorted(MACHINE_EFFECTS))
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", type=int, default=48)
     parser.add_argument("--duration-s", type=float, default=0.6)

@@ -14,18 +14,22 @@ physics and measurement chain differ from the model's in every way the model doe
 
 16 runs (4 forces x 4 accelerations, cello D, beta 0.0899, 0.1 m/s, 0.3 s) like the test
 sessions; ``--runs 48`` uses the 6 x 8 grid of ``benchmarks/diagnose.py`` (still 0.3 s).
+``--takes N`` records every gesture N times, each take's actual force 0.5 % (standard
+deviation) off the manifest's, as a bowing machine's force control gives.
 Prints one JSON line per session (verdict, errors before and after, the threshold, every
 candidate's held-out error) and a last line with the summary. Slow: about two minutes per
 session of 16 runs on 2 cores.
 
 Each line also gives ``truth_error``: the session error of the generator's own model (its
 friction curve, losses and hidden effect) simulated at the diagnosis's model rate, scored
-by the same metric. Nothing in it is fitted, so it is the floor that discretisation, the
-sensor and noise leave, and ``truth_ratio = truth_error / error_before`` is the smallest
-``error_ratio`` that any model could reach on that session.
+by the same metric. Nothing in it is fitted, so it is the floor that the sensor, the noise
+and a trajectory other than the generator's (its time step; sensitive dependence) leave, and
+``truth_ratio = truth_error / error_before`` is the smallest ``error_ratio`` that any model
+could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
-        [--seed 1] [--workers 2] [--runs 16|48] [--model-rate-hz 88200] [--keep DIR]
+        [--seed 1] [--workers 2] [--runs 16|48] [--takes 1] [--model-rate-hz 88200]
+        [--keep DIR]
 """
 
 from __future__ import annotations
@@ -73,11 +77,14 @@ ACCELS_48_M_S2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6)
 BETA = 0.0899
 BOW_SPEED_M_S = 0.1
 DURATION_S = 0.3
+#: ``--takes``: relative spread of each take's actual force (a bowing machine's force control).
+TAKE_FORCE_JITTER = 0.005
 
 
-def write_session(root: Path, effect: str, seed: int, runs: int = 16) -> Path:
-    """A session of the other generator with ``effect`` hidden in it: 16 runs (4 forces x 4
-    accelerations) or 48 (6 x 8)."""
+def write_session(root: Path, effect: str, seed: int, runs: int = 16, takes: int = 1) -> Path:
+    """A session of the other generator with ``effect`` hidden in it: 16 gestures (4 forces x 4
+    accelerations) or 48 (6 x 8), each recorded ``takes`` times (the actual force of each take
+    off the manifest's by :data:`TAKE_FORCE_JITTER`)."""
     from playmap.sensor import SensorModel
     from playmap.testing import sim_config, write_simulated_session
 
@@ -90,7 +97,7 @@ def write_session(root: Path, effect: str, seed: int, runs: int = 16) -> Path:
         hum_rms_ratio=0.02,
     )
     forces, accels = (FORCES_48_N, ACCELS_48_M_S2) if runs == 48 else (FORCES_N, ACCELS_M_S2)
-    gestures = [(f, a) for f in forces for a in accels]
+    gestures = [(f, a) for f in forces for a in accels for _take in range(takes)]
     return write_simulated_session(
         root,
         truth,
@@ -100,6 +107,7 @@ def write_session(root: Path, effect: str, seed: int, runs: int = 16) -> Path:
         beta=BETA,
         bow_speed_m_s=BOW_SPEED_M_S,
         duration_s=DURATION_S,
+        force_jitter=TAKE_FORCE_JITTER if takes > 1 else 0.0,
     )
 
 
@@ -131,11 +139,12 @@ def diagnose_one(
     workers: int,
     runs: int = 16,
     model_rate_hz: float | None = None,
+    takes: int = 1,
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
     t0 = time.perf_counter()
-    folder = write_session(root / effect, effect, seed, runs)
+    folder = write_session(root / effect, effect, seed, runs, takes)
     diagnose(
         folder,
         root / effect / "out" / "report.json",
@@ -148,7 +157,8 @@ def diagnose_one(
     floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"])
     return {
         "hidden": effect,
-        "runs": runs,
+        "runs": runs * takes,
+        "takes": takes,
         "named": data["best_effect"],
         "indistinguishable": data["settings"]["indistinguishable_from_best"],
         "correct": data["best_effect"] == effect,
@@ -170,6 +180,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--runs", type=int, choices=(16, 48), default=16)
+    parser.add_argument("--takes", type=int, default=1, help="takes of every gesture (>= 1)")
     parser.add_argument(
         "--model-rate-hz",
         type=float,
@@ -183,11 +194,16 @@ def main(argv: list[str] | None = None) -> int:
     if unknown:
         print(f"--effects: unknown {unknown}; choose from {list(EFFECTS)}", file=sys.stderr)
         return 2
+    if args.takes < 1:
+        print("--takes: must be 1 or more", file=sys.stderr)
+        return 2
     root = args.keep or Path(tempfile.mkdtemp(prefix="playmap-elsewhere-"))
     results = []
     try:
         for effect in effects:
-            res = diagnose_one(root, effect, args.seed, args.workers, args.runs, args.model_rate_hz)
+            res = diagnose_one(
+                root, effect, args.seed, args.workers, args.runs, args.model_rate_hz, args.takes
+            )
             results.append(res)
             print(json.dumps(res), flush=True)
     finally:
@@ -202,6 +218,7 @@ def main(argv: list[str] | None = None) -> int:
         ),
         "seed": args.seed,
         "runs": args.runs,
+        "takes": args.takes,
     }
     print(json.dumps(summary), flush=True)
     return 0

@@ -17,7 +17,9 @@ target speed-up >= 1.8. ``--warm``: the same sweeps against a local cluster that
 (1, then 2 workers, warmed by one untimed sweep), as from a notebook that keeps its cluster:
 the wall time of ``sweep_config`` in this process, best of ``--repeats``. This separates how
 the work scales (task sizing, scheduling, the store's writes) from the fixed cost of starting
-and stopping processes, which the plain figure includes.
+and stopping processes, which the plain figure includes. ``contended`` is true when other
+processes kept more than a quarter of the cores busy in the second before either sweep
+(``busy_cores_before_*``, from ``/proc/stat``); the speed-up is then not evidence.
 
 ``overhead``: the scheduling cost per task (docs/scaling.md). ``--tasks`` no-op tasks, each
 a real :class:`playmap.sweep.Batch` of the 200 x 200 map (the grid plus ``--batch-cells``
@@ -66,6 +68,29 @@ ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs" / "schelleng-cello-d.toml"
 #: The issue's workload: 44.1 kHz, 0.5 s max per cell (the config's duration, early stop on).
 COMMON = ("simulation.sample_rate_hz=44100", "gesture.duration_s=0.5")
+
+
+def busy_cores(seconds: float = 1.0) -> float | None:
+    """Cores kept busy by every process on the machine over the next ``seconds`` (from
+    ``/proc/stat``; None where it cannot be read). Unlike the 1-minute load average it does
+    not still count this benchmark's own previous sweep."""
+
+    def sample() -> tuple[int, int]:
+        with open("/proc/stat", encoding="ascii") as f:
+            fields = [int(v) for v in f.readline().split()[1:]]
+        idle = fields[3] + (fields[4] if len(fields) > 4 else 0)  # idle + iowait
+        return sum(fields[:8]), idle
+
+    try:
+        total0, idle0 = sample()
+        time.sleep(seconds)
+        total1, idle1 = sample()
+    except (OSError, ValueError, IndexError):
+        return None
+    span = total1 - total0
+    if span <= 0:
+        return None
+    return (os.cpu_count() or 1) * (1.0 - (idle1 - idle0) / span)
 
 
 def grid_overrides(force_num: int, beta_num: int, native: bool = False) -> list[str]:
@@ -216,6 +241,7 @@ def cmd_scaling(args: argparse.Namespace) -> dict[str, Any]:
     with tempfile.TemporaryDirectory(prefix="bench-scaling-") as tmp:
         for workers in (1, 2):
             load = os.getloadavg()[0]
+            busy = busy_cores()
             if args.warm:
                 wall = warm_cluster_sweep_s(overrides, workers, args.repeats, Path(tmp))
             else:
@@ -223,11 +249,17 @@ def cmd_scaling(args: argparse.Namespace) -> dict[str, Any]:
             result[f"wall_s_{workers}_workers"] = round(wall, 2)
             # other processes competing for the cores make the speed-up meaningless
             result[f"load_before_{workers}_workers"] = round(load, 2)
+            result[f"busy_cores_before_{workers}_workers"] = (
+                None if busy is None else round(busy, 2)
+            )
     result["speedup"] = round(result["wall_s_1_workers"] / result["wall_s_2_workers"], 3)
     result["target_met"] = result["speedup"] >= 1.8
-    result["contended"] = max(
-        result["load_before_1_workers"], result["load_before_2_workers"]
-    ) > 0.5 * (os.cpu_count() or 1)
+    # contended: another process kept a quarter of the machine busy just before a run (the
+    # load average would still count the 1-worker sweep when the 2-worker one starts)
+    busy = [result[f"busy_cores_before_{w}_workers"] for w in (1, 2)]
+    if None in busy:
+        busy = [result[f"load_before_{w}_workers"] for w in (1, 2)]
+    result["contended"] = max(busy) > 0.25 * (os.cpu_count() or 1)
     return result
 
 

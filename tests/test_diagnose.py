@@ -18,7 +18,13 @@ import pytest
 
 from playmap.config import SimConfig, load_sweep_config
 from playmap.errors import InputError
-from playmap.testing import TRUTH_RATE_HZ, sim_config, write_session, write_simulated_session
+from playmap.testing import (
+    MACHINE_EFFECTS,
+    MACHINE_FRICTION,
+    sim_config,
+    write_machine_session,
+    write_session,
+)
 
 F0_HZ = 146.8
 FS_HZ = 44100.0
@@ -29,33 +35,9 @@ FORCES_N = (0.3, 0.45, 0.7, 1.1)
 ACCELS_M_S2 = (0.5, 1.0, 2.0, 4.0)
 
 #: Hidden friction of the "instrument": unlike the model defaults (0.8, 0.3, 0.2).
-FRICTION = {"friction.mu_s": 1.0, "friction.mu_d": 0.4, "friction.v0_m_s": 0.12}
-
+FRICTION = MACHINE_FRICTION
 #: The hidden effect of each test session.
-HIDDEN = {
-    "none": {},
-    "torsion": {"effects.torsion.enabled": True},
-    "thermal": {"effects.thermal.enabled": True},
-    "contact_growth": {
-        "effects.contact_growth.enabled": True,
-        "effects.contact_growth.growth": 0.3,
-    },
-    # a softer hair ribbon than the mdw lumped value (4.83e4 N/m): at that stiffness a
-    # recalibrated friction curve mimics the hair within the noise of 16 runs
-    "bow_hair_compliance": {
-        "effects.bow_hair_compliance.enabled": True,
-        "effects.bow_hair_compliance.stiffness_n_m": 1.5e4,
-    },
-}
-
-
-def _sensor():
-    """The measurement chain: a 6 kHz roll-off, noise, hum and an offset, sampled at 44.1 kHz."""
-    from playmap.sensor import SensorModel
-
-    return SensorModel(
-        sample_rate_hz=FS_HZ, cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01
-    )
+HIDDEN = MACHINE_EFFECTS
 
 
 def _config(overrides: dict) -> SimConfig:
@@ -72,11 +54,10 @@ def make_session(
 ) -> Path:
     """A session of the hidden ``effect``: every force x acceleration (16 runs by default),
     its physics simulated at ``TRUTH_RATE_HZ`` and recorded at 44.1 kHz."""
-    return write_simulated_session(
+    return write_machine_session(
         root,
-        sim_config({**FRICTION, **HIDDEN[effect], "simulation.sample_rate_hz": TRUTH_RATE_HZ}),
+        effect,
         [(f, a) for f in forces for a in accels],
-        _sensor(),
         seed=seed,
         beta=BETA,
         bow_speed_m_s=BOW_SPEED_M_S,
@@ -144,6 +125,66 @@ def test_a_known_or_profiled_sensor_rolloff_is_seen_in_the_steady_shape(helmholt
     assert dist[0] < 0.2 * as_simulated
     flat_hz, flat = sensor_shape_distances([sim], [sim], F0_HZ, grid)  # nothing to profile
     assert flat_hz == math.inf and flat[0] < 1e-6
+
+
+def test_steady_shapes_are_compared_per_gesture_which_averages_speckle_out():
+    from playmap.diagnose.residual import (
+        COMPONENTS,
+        ResidualConfig,
+        component_matrix,
+        extract_features,
+    )
+    from playmap.testing import synthetic_helmholtz
+
+    j = COMPONENTS.index("steady_shape")
+    clean = synthetic_helmholtz(F0_HZ, FS_HZ, DURATION_S, beta=BETA)
+    t = np.arange(clean.size) / FS_HZ
+    rng = np.random.default_rng(3)
+
+    def feats(x):
+        return extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
+
+    # four takes of one steady gesture: the same sawtooth with a ripple of random phase (the
+    # run-to-run speckle); the simulations are the ripple-free sawtooth, and then one with a
+    # ripple of fixed phase at another harmonic (a systematic difference of shape)
+    def ripple(k, phase):
+        return 0.04 * np.sin(2 * np.pi * k * F0_HZ * t + phase)
+
+    takes = [feats(clean + ripple(7, rng.uniform(0, 2 * np.pi))) for _ in range(4)]
+    same = [feats(clean)] * 4
+    other = [feats(clean + ripple(5, 0.0))] * 4
+    one_gesture = [(1.0, BETA, 0.1)] * 4
+    alone = component_matrix(takes, same)[:, j]
+    by_take = ResidualConfig(shape_groups="take")
+    grouped = component_matrix(takes, same, by_take, gestures=one_gesture)[:, j]
+    assert np.all(alone > 0.05)
+    assert np.allclose(grouped, grouped[0]) and grouped[0] < 0.6 * alone.mean()
+    # a systematic difference survives the averaging: what is left is about the difference
+    # without any speckle
+    systematic = component_matrix([feats(clean)], other[:1])[0, j]
+    sys_grouped = component_matrix(takes, other, by_take, gestures=one_gesture)[:, j]
+    assert abs(sys_grouped[0] - systematic) < 0.25 * systematic
+    assert sys_grouped[0] > 3 * grouped[0]
+    # every run its own gesture: compared run by run, as without grouping
+    distinct = [(1.0 + k, BETA, 0.1) for k in range(4)]
+    assert np.allclose(component_matrix(takes, same, by_take, gestures=distinct)[:, j], alone)
+    # and the default compares every run alone
+    assert np.allclose(component_matrix(takes, same, gestures=one_gesture)[:, j], alone)
+
+
+def test_takes_of_one_gesture_share_a_shape_group():
+    from playmap.diagnose.calibrate import GestureSpec
+    from playmap.diagnose.residual import ResidualConfig
+
+    take = GestureSpec(0.7, BETA, 0.1, 2.0, 0.3)
+    again = GestureSpec(0.7, BETA, 0.1, 2.0, 0.302)  # a trigger 2 ms later
+    faster = GestureSpec(0.7, BETA, 0.1, 4.0, 0.3)
+    assert take.group_key("take") == again.group_key("take") != faster.group_key("take")
+    assert take.group_key("steady") == faster.group_key("steady")
+    assert take.group_key("none") is None
+    assert ResidualConfig().shape_groups == "none"  # tried, not adopted (residual-metric.md)
+    with pytest.raises(ValueError, match="shape_groups"):
+        ResidualConfig(shape_groups="force")
 
 
 def test_residual_components_are_capped_and_combined():
@@ -319,6 +360,7 @@ class _FrictionOnlyEvaluator:
     """A stand-in evaluator whose every run's loss is |mu_s - 1|: only friction matters."""
 
     n_runs = 6
+    take_clusters = None  # every run its own gesture
 
     def __init__(self) -> None:
         from playmap.diagnose.residual import weight_vector
@@ -411,6 +453,30 @@ def test_folds_span_the_session():
     for fold in folds:
         accels = {gestures[i][0] for i in fold}
         assert len(accels) >= 2  # every fold spans accelerations
+
+
+def test_takes_of_one_gesture_are_held_out_together_and_resampled_together():
+    from playmap.diagnose.search import _bootstrap_se, make_folds
+
+    # three takes of each of 8 gestures, in recording order
+    gestures = [(a, f) for f in (0.3, 0.7) for a in (0.5, 1.0, 2.0, 4.0) for _take in range(3)]
+    folds = make_folds(gestures, 3, seed=0)
+    assert sorted(np.concatenate(folds).tolist()) == list(range(len(gestures)))
+    for fold in folds:
+        held = {gestures[i] for i in fold}
+        # no take is scored by a model fitted on one of its twins
+        assert all(gestures[j] not in held for j in range(len(gestures)) if j not in fold)
+    # one gesture only: its takes are split, or nothing could be held out
+    assert all(f.size for f in make_folds([(1.0, 0.5)] * 6, 3, seed=0))
+
+    # paired takes carry the same loss difference: resampled one by one, the standard error
+    # would count each gesture twice; resampled by gesture it is sqrt(2) larger
+    d = np.repeat(np.random.default_rng(1).normal(0.02, 0.05, 40), 2)
+    per_run = _bootstrap_se(d, 0)
+    per_gesture = _bootstrap_se(d, 0, clusters=np.repeat(np.arange(40), 2))
+    assert per_gesture / per_run == pytest.approx(math.sqrt(2), rel=0.15)
+    # singleton clusters are the plain bootstrap
+    assert _bootstrap_se(d, 0, clusters=np.arange(d.size)) == per_run
 
 
 # --------------------------------------------------------------------------------------------

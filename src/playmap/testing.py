@@ -8,7 +8,8 @@ data from simple closed forms, so tests need no committed data files.
 - :func:`write_wav`: mono WAV writer for 8/16/24/32-bit PCM and 32-bit float.
 - :func:`write_session`: a session folder (``runs.csv``, signals, ``instrument.toml``).
 - :func:`write_simulated_session`: a session recorded from playmap's own simulator through a
-  sensor model (the diagnosis tests' and benchmarks' "bowing machine").
+  sensor model; :func:`write_machine_session`: the diagnosis tests' and benchmarks' "bowing
+  machine" (its friction, hidden effects and sensor) on top of it.
 - :func:`synthetic_result_dataset` / :func:`synthetic_run_dataset`: result datasets laid out
   as ``shared/spec/results.md`` says, with regimes from Schelleng's limits.
 """
@@ -265,6 +266,7 @@ def write_simulated_session(
     bow_speed_m_s: float,
     duration_s: float,
     name: str = "session",
+    force_jitter: float = 0.0,
 ) -> Path:
     """A session recorded from playmap's own simulator and returns its folder.
 
@@ -272,7 +274,9 @@ def write_simulated_session(
     (``beta``, ``bow_speed_m_s``, ``duration_s``) simulated, passed through ``sensor`` (noise
     and hum drawn from one generator seeded with ``seed``, run after run), written as 32-bit
     float WAV with run ids ``take00``, ``take01``, ... Nothing in the folder says what
-    ``truth`` contains beyond the manifest's gesture columns.
+    ``truth`` contains beyond the manifest's gesture columns. ``force_jitter``: relative
+    standard deviation of each run's actual force about the manifest's (a bowing machine's
+    force control; drawn from the same generator), so repeated gestures are distinct takes.
     """
     import dataclasses
 
@@ -283,9 +287,10 @@ def write_simulated_session(
     runs = []
     rate = float(truth.simulation.sample_rate_hz)
     for i, (force, accel) in enumerate(gestures):
+        actual = force * (1.0 + force_jitter * rng.standard_normal()) if force_jitter else force
         gesture = dataclasses.replace(
             truth.gesture,
-            force_n=force,
+            force_n=actual,
             accel_m_s2=accel,
             bow_speed_m_s=bow_speed_m_s,
             beta=beta,
@@ -305,6 +310,73 @@ def write_simulated_session(
             }
         )
     return write_session(root, runs, name=name, sample_rate_hz=rate, duration_s=duration_s)
+
+
+#: The test bowing machine's instrument: friction unlike the model defaults (0.8, 0.3, 0.2 m/s),
+#: so that a diagnosis must calibrate before it blames an effect (dotted config paths).
+MACHINE_FRICTION: dict[str, Any] = {
+    "friction.mu_s": 1.0,
+    "friction.mu_d": 0.4,
+    "friction.v0_m_s": 0.12,
+}
+#: The effect hidden in each of the test bowing machine's sessions (dotted config paths).
+MACHINE_EFFECTS: dict[str, dict[str, Any]] = {
+    "none": {},
+    "torsion": {"effects.torsion.enabled": True},
+    "thermal": {"effects.thermal.enabled": True},
+    "contact_growth": {
+        "effects.contact_growth.enabled": True,
+        "effects.contact_growth.growth": 0.3,
+    },
+    # a softer hair ribbon than the mdw lumped value (4.83e4 N/m): at that stiffness a
+    # recalibrated friction curve mimics the hair within the noise of 16 runs
+    "bow_hair_compliance": {
+        "effects.bow_hair_compliance.enabled": True,
+        "effects.bow_hair_compliance.stiffness_n_m": 1.5e4,
+    },
+}
+
+
+def machine_sensor() -> SensorModel:
+    """The test bowing machine's measurement chain: a 2nd-order 6 kHz roll-off, 40 dB SNR,
+    1 % mains hum and a 0.03 N offset, sampled at 44.1 kHz."""
+    from playmap.sensor import SensorModel
+
+    return SensorModel(
+        sample_rate_hz=44100.0, cutoff_hz=6000.0, snr_db=40.0, dc_offset=0.03, hum_rms_ratio=0.01
+    )
+
+
+def write_machine_session(
+    root: str | Path,
+    effect: str,
+    gestures: Sequence[tuple[float, float]],
+    *,
+    seed: int,
+    beta: float = 0.0899,
+    bow_speed_m_s: float = 0.1,
+    duration_s: float = 0.3,
+) -> Path:
+    """A session of the test bowing machine with ``effect`` (a key of
+    :data:`MACHINE_EFFECTS`) hidden in it: :data:`MACHINE_FRICTION`, the physics simulated at
+    :data:`TRUTH_RATE_HZ`, recorded through :func:`machine_sensor`; one run per
+    ``(force_n, accel_m_s2)`` of ``gestures`` (cello D by default). Shared by the diagnosis
+    tests and ``benchmarks/diagnose.py``."""
+    if effect not in MACHINE_EFFECTS:
+        raise ValueError(f"effect: unknown {effect!r}; known: {', '.join(MACHINE_EFFECTS)}")
+    truth = sim_config(
+        {**MACHINE_FRICTION, **MACHINE_EFFECTS[effect], "simulation.sample_rate_hz": TRUTH_RATE_HZ}
+    )
+    return write_simulated_session(
+        root,
+        truth,
+        gestures,
+        machine_sensor(),
+        seed=seed,
+        beta=beta,
+        bow_speed_m_s=bow_speed_m_s,
+        duration_s=duration_s,
+    )
 
 
 # --------------------------------------------------------------------------------------------

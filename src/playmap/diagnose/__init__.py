@@ -291,8 +291,9 @@ def diagnose(
             "simulation": {"sample_rate_hz": fs_model},
         },
     )
+    # takes of one gesture share a fold (make_folds); the order is (accel, force, ...)
     rng_folds = make_folds(
-        [(-1.0 if g.accel_m_s2 is None else g.accel_m_s2, g.force_n) for g in gestures],
+        [(k[3], k[0], k[1], k[2], k[4]) for k in (g.take_key() for g in gestures)],
         folds,
         seed,
     )

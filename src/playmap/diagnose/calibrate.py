@@ -56,6 +56,10 @@ __all__ = [
 ]
 
 
+def _sig6(value: float) -> float:
+    return float(f"{value:.6g}")
+
+
 @dataclass(frozen=True)
 class GestureSpec:
     """One recorded gesture to re-simulate (values from the manifest; SI units)."""
@@ -65,6 +69,29 @@ class GestureSpec:
     bow_speed_m_s: float
     accel_m_s2: float | None
     duration_s: float
+
+    def take_key(self) -> tuple[float, float, float, float, float]:
+        """The gesture, as runs that are takes of it share it: force, beta, bow speed and
+        acceleration (-1 for a step start) to 6 significant digits, length to 10 ms (takes a
+        trigger's jitter longer or shorter are still takes of one gesture)."""
+        accel = -1.0 if self.accel_m_s2 is None else _sig6(self.accel_m_s2)
+        return (
+            _sig6(self.force_n),
+            _sig6(self.beta),
+            _sig6(self.bow_speed_m_s),
+            accel,
+            round(self.duration_s, 2),
+        )
+
+    def group_key(self, grouping: str) -> tuple[float, ...] | None:
+        """Key of the runs whose steady shapes are compared together
+        (:attr:`~playmap.diagnose.residual.ResidualConfig.shape_groups`): ``"take"`` the
+        :meth:`take_key`, ``"steady"`` what the steady state depends on (force, beta, bow
+        speed), ``"none"`` None."""
+        if grouping == "none":
+            return None
+        key = self.take_key()
+        return key[:3] if grouping == "steady" else key
 
     def gesture(self) -> GestureConfig:
         """The gesture as a config section."""
@@ -312,7 +339,27 @@ class Evaluator:
         """Component distances, float (len(runs), len(COMPONENTS)), of one model."""
         self.prefetch([(key, config)], runs)
         sims = [self._cache[(key, i)] for i in runs]
-        return component_matrix([self.measured[i] for i in runs], sims, self.residual, self.f0_hz)
+        return component_matrix(
+            [self.measured[i] for i in runs],
+            sims,
+            self.residual,
+            self.f0_hz,
+            self._group_keys(runs),
+        )
+
+    @property
+    def take_clusters(self) -> np.ndarray:
+        """An id per run, shared by the takes of one gesture (:meth:`GestureSpec.take_key`): their
+        losses are not independent, so the bootstrap resamples them together."""
+        keys = [g.take_key() for g in self.gestures]
+        index = {k: i for i, k in enumerate(dict.fromkeys(keys))}
+        return np.array([index[k] for k in keys], dtype=np.int64)
+
+    def _group_keys(self, runs: Sequence[int]) -> list[Any] | None:
+        grouping = self.residual.shape_groups
+        if grouping == "none":
+            return None
+        return [self.gestures[i].group_key(grouping) for i in runs]
 
     def features_of(self, key: Any, config: SimConfig) -> list[RunFeatures | None]:
         """Simulated features of every run for one model."""

@@ -26,9 +26,11 @@ numpy; nothing simulates.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -381,6 +383,10 @@ def extract_features(
 # --------------------------------------------------------------------------------------------
 # Distances
 # --------------------------------------------------------------------------------------------
+#: The groupings of :attr:`ResidualConfig.shape_groups`.
+SHAPE_GROUPS = ("take", "steady", "none")
+
+
 @dataclass(frozen=True, kw_only=True)
 class ResidualConfig:
     """Weights and scales of the residual components, with the reasons for them.
@@ -415,6 +421,15 @@ class ResidualConfig:
     sensor_cutoff_hz: float | None = None
     sensor_cutoffs_harmonics: tuple[float, ...] = ()
     sensor_order: int = 2
+    #: runs whose steady shapes are averaged (on each side) before they are compared, every
+    #: member scoring the group's distance: ``"none"`` (default) every run alone, ``"take"``
+    #: the repeated takes of one gesture (same force, beta, bow speed, acceleration and
+    #: length), ``"steady"`` every run with the same force, beta and bow speed whatever the
+    #: acceleration (only for runs long enough that the steady window is past the transient).
+    #: One run's steady shape carries a speckle of about 0.1; averaging keeps what is
+    #: systematic, but on the sessions tried neither grouping improved a verdict
+    #: (docs/design/residual-metric.md, "Takes of one gesture").
+    shape_groups: str = "none"
 
     reasons: Mapping[str, str] = field(
         default_factory=lambda: {
@@ -441,6 +456,12 @@ class ResidualConfig:
         }
     )
 
+    def __post_init__(self) -> None:
+        if self.shape_groups not in SHAPE_GROUPS:
+            raise ValueError(
+                f"shape_groups: {self.shape_groups!r} is not one of {', '.join(SHAPE_GROUPS)}"
+            )
+
     def as_dict(self) -> dict[str, object]:
         """Weights, scales and reasons (for the report)."""
         return {
@@ -454,6 +475,7 @@ class ResidualConfig:
                 "regime": 1.0,
             },
             "reasons": dict(self.reasons),
+            "steady_shape_groups": self.shape_groups,
             "sensor_rolloff": {
                 "order": self.sensor_order,
                 "cutoff_hz": self.sensor_cutoff_hz,
@@ -596,26 +618,74 @@ def sensor_shape_distances(
     return float(cutoffs_hz[j]), dist
 
 
+def _mean_shape(features: Sequence[RunFeatures]) -> RunFeatures:
+    """One run's features with the period average and the period of ``features`` averaged
+    (each shape is aligned at its largest drop; the mean is zero-mean, unit-RMS again)."""
+    shape = np.mean([f.shape for f in features], axis=0)
+    shape = shape - shape.mean()
+    rms = float(np.sqrt(np.mean(shape**2)))
+    return dataclasses.replace(
+        features[0],
+        shape=shape / rms if rms > 0 else np.empty(0),
+        period_s=float(np.mean([f.period_s for f in features])),
+    )
+
+
+def _shape_column(
+    measured: Sequence[RunFeatures],
+    simulated: Sequence[RunFeatures | None],
+    cfg: ResidualConfig,
+    f0_hz: float | None,
+) -> np.ndarray:
+    """``steady_shape`` distances of runs (NaN where it does not apply)."""
+    if f0_hz is not None and (cfg.sensor_cutoff_hz is not None or cfg.sensor_cutoffs_harmonics):
+        return sensor_shape_distances(measured, simulated, f0_hz, cfg)[1]
+    return np.array(
+        [
+            math.nan if s is None else run_components(m, s, cfg)["steady_shape"]
+            for m, s in zip(measured, simulated, strict=True)
+        ]
+    )
+
+
 def component_matrix(
     measured: Sequence[RunFeatures],
     simulated: Sequence[RunFeatures | None],
     config: ResidualConfig | None = None,
     f0_hz: float | None = None,
+    gestures: Sequence[Any] | None = None,
 ) -> np.ndarray:
     """Component distances, float (n_runs, len(COMPONENTS)); NaN where a component does not
     apply to a run; a failed simulation (None) scores 1 on every component.
 
     With ``f0_hz`` the simulated steady shapes are seen through the sensor of ``config``
-    (:func:`sensor_shape_distances`); without it they are compared as simulated."""
+    (:func:`sensor_shape_distances`); without it they are compared as simulated.
+    ``gestures``: each run's group key (hashable; runs with equal keys have their steady
+    shapes averaged, see ``ResidualConfig.shape_groups``); None compares every run alone."""
     out = np.ones((len(measured), len(COMPONENTS)))
     for i, (m, s) in enumerate(zip(measured, simulated, strict=True)):
         if s is not None:
             comp = run_components(m, s, config)
             out[i] = [comp[c] for c in COMPONENTS]
     cfg = config or ResidualConfig()
-    if f0_hz is not None and (cfg.sensor_cutoff_hz is not None or cfg.sensor_cutoffs_harmonics):
-        _, shape = sensor_shape_distances(measured, simulated, f0_hz, cfg)
-        out[:, COMPONENTS.index("steady_shape")] = shape
+    j = COMPONENTS.index("steady_shape")
+    shape = _shape_column(measured, simulated, cfg, f0_hz)
+    if gestures is not None and cfg.shape_groups != "none":
+        members: dict[Any, list[int]] = {}
+        for i, key in enumerate(gestures):
+            if math.isfinite(shape[i]):  # both in Helmholtz motion, shapes comparable
+                members.setdefault(key, []).append(i)
+        groups = [idx for idx in members.values() if len(idx) > 1]
+        if groups:
+            grouped = _shape_column(
+                [_mean_shape([measured[i] for i in idx]) for idx in groups],
+                [_mean_shape([simulated[i] for i in idx]) for idx in groups],  # type: ignore[misc]
+                cfg,
+                f0_hz,
+            )
+            for idx, d in zip(groups, grouped, strict=True):
+                shape[idx] = d
+    out[:, j] = np.where([s is None for s in simulated], 1.0, shape)
     return out
 
 

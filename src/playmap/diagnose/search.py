@@ -188,18 +188,20 @@ def candidate_space(candidate: Candidate, calibration: Calibration) -> ParamSpac
     return ParamSpace(candidate.name, candidate.params + base, fixed=fixed)
 
 
-def make_folds(
-    gestures: Sequence[tuple[float, float]], n_folds: int, seed: int
-) -> list[np.ndarray]:
-    """Split runs into folds that each span the session: runs sorted by (accel, force) are
-    dealt round-robin from a seeded random start. ``gestures``: ``(accel or -1, force)``."""
+def make_folds(gestures: Sequence[tuple[float, ...]], n_folds: int, seed: int) -> list[np.ndarray]:
+    """Split runs into folds that each span the session: the distinct gestures, sorted, are
+    dealt round-robin from a seeded random start, and every take of a gesture (runs with
+    equal tuples) goes to its fold, so no take is scored by a model fitted on its twin.
+    ``gestures``: ``(accel or -1, force, ...)`` per run."""
     n = len(gestures)
-    k = max(2, min(n_folds, n))
-    order = sorted(range(n), key=lambda i: gestures[i])
+    distinct = sorted(set(gestures))
+    if len(distinct) < 2:  # one gesture only: its takes are all there is to hold out
+        gestures = [(*g, i) for i, g in enumerate(gestures)]
+        distinct = sorted(gestures)
+    k = max(2, min(n_folds, len(distinct)))
     offset = int(np.random.default_rng(seed).integers(k))
-    fold_of = np.empty(n, dtype=int)
-    for rank, i in enumerate(order):
-        fold_of[i] = (rank + offset) % k
+    fold_of_gesture = {g: (rank + offset) % k for rank, g in enumerate(distinct)}
+    fold_of = np.array([fold_of_gesture[g] for g in gestures], dtype=int).reshape(n)
     return [np.flatnonzero(fold_of == f) for f in range(k)]
 
 
@@ -331,12 +333,21 @@ def _training_runs(all_runs: tuple[int, ...], test: np.ndarray) -> tuple[int, ..
     return tuple(i for i in all_runs if i not in held)
 
 
-def _bootstrap_se(d: np.ndarray, seed: int, n_boot: int = 2000) -> float:
-    if d.size < 2:
+def _bootstrap_se(
+    d: np.ndarray, seed: int, n_boot: int = 2000, clusters: np.ndarray | None = None
+) -> float:
+    """Bootstrap standard error of ``mean(d)``. ``clusters``: an id per run; runs that share
+    one (takes of a gesture, whose losses are not independent) are resampled together."""
+    if clusters is None:
+        clusters = np.arange(d.size)
+    ids, member = np.unique(clusters, return_inverse=True)
+    if ids.size < 2:
         return math.inf
+    sums = np.bincount(member, weights=d, minlength=ids.size)
+    sizes = np.bincount(member, minlength=ids.size).astype(float)
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, d.size, size=(n_boot, d.size))
-    return float(np.std(d[idx].mean(axis=1)))
+    idx = rng.integers(0, ids.size, size=(n_boot, ids.size))
+    return float(np.std(sums[idx].sum(axis=1) / sizes[idx].sum(axis=1)))
 
 
 def try_candidate(
@@ -427,7 +438,7 @@ def try_candidate(
         error_fit=all_errors[best],
         error_train=float(np.mean(train_errors)),
         improvement=float(np.mean(d)),
-        improvement_se=_bootstrap_se(d, seed),
+        improvement_se=_bootstrap_se(d, seed, clusters=evaluator.take_clusters),
         run_losses=held_losses,
         components=held_comps,
         config=space.config(calibration.config, fits[best]),
@@ -457,6 +468,8 @@ class NoiseSpread:
     relative: float
     errors: tuple[float, ...]
     run_sd: np.ndarray
+    #: a take-cluster id per run (see :func:`_bootstrap_se`); None: every run its own
+    clusters: np.ndarray | None = None
 
 
 def estimate_noise(
@@ -493,6 +506,7 @@ def estimate_noise(
         relative=relative,
         errors=tuple(errors),
         run_sd=np.std(np.vstack([base, *losses]), axis=0, ddof=1),
+        clusters=evaluator.take_clusters,
     )
 
 
@@ -558,7 +572,7 @@ def decide(
             if other is best or other.improvement <= threshold:
                 continue
             gap = other.run_losses - best.run_losses  # positive: the best fits that run better
-            if float(np.mean(gap)) <= sigmas * _bootstrap_se(gap, 0):
+            if float(np.mean(gap)) <= sigmas * _bootstrap_se(gap, 0, clusters=noise.clusters):
                 close.append(other.effect)
         if close:
             reason += (
@@ -641,7 +655,7 @@ def run_search(
     base = transfer_base(evaluator, calibration, folds, base, results, fitted, seed=seed)
     if log is not None:
         log(f"base model, with the candidates' friction tried: held-out {base.error_after:.4f}")
-    results = [rescore(res, base.run_losses, seed) for res in results]
+    results = [rescore(res, base.run_losses, seed, evaluator.take_clusters) for res in results]
     if log is not None:
         for res in results:
             log(
@@ -721,13 +735,20 @@ def transfer_base(
         evaluations=base.evaluations + evaluator.simulations - start,
         fold_params=fold_params,
     )
-    return rescore(moved, reference_losses, seed)
+    return rescore(moved, reference_losses, seed, evaluator.take_clusters)
 
 
-def rescore(result: CandidateResult, base_losses: np.ndarray, seed: int) -> CandidateResult:
+def rescore(
+    result: CandidateResult,
+    base_losses: np.ndarray,
+    seed: int,
+    clusters: np.ndarray | None = None,
+) -> CandidateResult:
     """``result``'s improvement and its bootstrap SE against the base model's held-out
-    per-run losses ``base_losses``."""
+    per-run losses ``base_losses`` (``clusters``: see :func:`_bootstrap_se`)."""
     d = base_losses - result.run_losses
     return dataclasses.replace(
-        result, improvement=float(np.mean(d)), improvement_se=_bootstrap_se(d, seed)
+        result,
+        improvement=float(np.mean(d)),
+        improvement_se=_bootstrap_se(d, seed, clusters=clusters),
     )
