@@ -34,11 +34,6 @@ BOW_SPEED_M_S = 0.1
 FORCES_N = (0.3, 0.45, 0.7, 1.1)
 ACCELS_M_S2 = (0.5, 1.0, 2.0, 4.0)
 
-#: Hidden friction of the "instrument": unlike the model defaults (0.8, 0.3, 0.2).
-FRICTION = MACHINE_FRICTION
-#: The hidden effect of each test session.
-HIDDEN = MACHINE_EFFECTS
-
 
 def _config(overrides: dict) -> SimConfig:
     return sim_config({"simulation.sample_rate_hz": FS_HZ, **overrides})
@@ -72,7 +67,7 @@ def make_session(
 def helmholtz_run() -> np.ndarray:
     from playmap.simulate import simulate
 
-    cfg = _config({**FRICTION})
+    cfg = _config({**MACHINE_FRICTION})
     g = dataclasses.replace(cfg.gesture, force_n=1.1, accel_m_s2=2.0, duration_s=DURATION_S)
     return simulate(dataclasses.replace(cfg, gesture=g)).bridge_force_n
 
@@ -85,7 +80,11 @@ def test_features_ignore_offset_gain_and_delay(helmholtz_run):
     assert ref.regime == 1  # Helmholtz
     assert ref.shape.size and math.isfinite(ref.first_slip_periods)
     # the first-slip level is static friction, about (1 - beta) mu_s (within transient effects)
-    assert 0.5 * FRICTION["friction.mu_s"] < ref.first_slip_level < 1.2 * FRICTION["friction.mu_s"]
+    assert (
+        0.5 * MACHINE_FRICTION["friction.mu_s"]
+        < ref.first_slip_level
+        < 1.2 * MACHINE_FRICTION["friction.mu_s"]
+    )
     shifted = np.concatenate([np.zeros(40), x[:-40]]) + 0.2  # 0.9 ms pre-roll, DC offset
     other = extract_features(shifted, FS_HZ, F0_HZ, BETA, 1.1)
     comps = run_components(ref, other)
@@ -506,7 +505,7 @@ def diagnoses(tmp_path_factory) -> dict:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("effect", list(HIDDEN))
+@pytest.mark.parametrize("effect", list(MACHINE_EFFECTS))
 def test_diagnose_names_the_hidden_effect(diagnoses, effect):
     folder, out, report = diagnoses(effect)
     # nothing in the folder names the effect

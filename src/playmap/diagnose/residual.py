@@ -669,7 +669,11 @@ def component_matrix(
             out[i] = [comp[c] for c in COMPONENTS]
     cfg = config or ResidualConfig()
     j = COMPONENTS.index("steady_shape")
-    shape = _shape_column(measured, simulated, cfg, f0_hz)
+    failed = np.array([s is None for s in simulated], dtype=bool)
+    if f0_hz is not None and (cfg.sensor_cutoff_hz is not None or cfg.sensor_cutoffs_harmonics):
+        shape = sensor_shape_distances(measured, simulated, f0_hz, cfg)[1]
+    else:
+        shape = np.where(failed, math.nan, out[:, j])
     if gestures is not None and cfg.shape_groups != "none":
         members: dict[Any, list[int]] = {}
         for i, key in enumerate(gestures):
@@ -685,7 +689,7 @@ def component_matrix(
             )
             for idx, d in zip(groups, grouped, strict=True):
                 shape[idx] = d
-    out[:, j] = np.where([s is None for s in simulated], 1.0, shape)
+    out[:, j] = np.where(failed, 1.0, shape)
     return out
 
 
