@@ -171,6 +171,39 @@ def test_steady_shapes_are_compared_per_gesture_which_averages_speckle_out():
     assert np.allclose(component_matrix(takes, same, gestures=one_gesture)[:, j], alone)
 
 
+def test_the_magnitude_shape_metric_is_blind_to_phase_but_not_to_rounding():
+    from scipy.signal import lfilter
+
+    from playmap.diagnose.residual import (
+        COMPONENTS,
+        ResidualConfig,
+        component_matrix,
+        extract_features,
+    )
+    from playmap.sensor import lowpass
+    from playmap.testing import synthetic_helmholtz
+
+    j = COMPONENTS.index("steady_shape")
+    clean = synthetic_helmholtz(F0_HZ, FS_HZ, DURATION_S, beta=BETA)
+
+    def feats(x):
+        return extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
+
+    # an all-pass filter (a dispersive sensor, say) moves the harmonics' phases only
+    dispersed = feats(lfilter([-0.6, 1.0], [1.0, -0.6], clean))
+    rounded = feats(lowpass(clean, FS_HZ, 1200.0, order=2))
+    waveform, magnitude = ResidualConfig(), ResidualConfig(shape_metric="magnitude")
+    as_waveform = component_matrix([feats(clean)], [dispersed], waveform)[0, j]
+    assert as_waveform > 0.1
+    assert component_matrix([feats(clean)], [dispersed], magnitude)[0, j] < 0.2 * as_waveform
+    # a rounded slip (fewer high harmonics) is seen by both, through a known sensor too
+    assert component_matrix([feats(clean)], [rounded], magnitude)[0, j] > 0.2
+    known = ResidualConfig(shape_metric="magnitude", sensor_cutoff_hz=1200.0)
+    assert component_matrix([rounded], [feats(clean)], known, F0_HZ)[0, j] < 0.05
+    with pytest.raises(ValueError, match="shape_metric"):
+        ResidualConfig(shape_metric="phase")
+
+
 def test_takes_of_one_gesture_share_a_shape_group():
     from playmap.diagnose.calibrate import GestureSpec
     from playmap.diagnose.residual import ResidualConfig

@@ -385,6 +385,8 @@ def extract_features(
 # --------------------------------------------------------------------------------------------
 #: The groupings of :attr:`ResidualConfig.shape_groups`.
 SHAPE_GROUPS = ("take", "steady", "none")
+#: The steady-shape distances of :attr:`ResidualConfig.shape_metric`.
+SHAPE_METRICS = ("waveform", "magnitude")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -430,6 +432,12 @@ class ResidualConfig:
     #: systematic, but on the sessions tried neither grouping improved a verdict
     #: (docs/design/residual-metric.md, "Takes of one gesture").
     shape_groups: str = "none"
+    #: how two steady shapes are compared: ``"waveform"`` (default) the normalised RMS
+    #: difference at the best circular shift (saturating at ``shape_scale``), ``"magnitude"``
+    #: the normalised RMS difference of their harmonic magnitudes, blind to the harmonics'
+    #: phases (saturating at ``magnitude_scale``)
+    shape_metric: str = "waveform"
+    magnitude_scale: float = 0.25
 
     reasons: Mapping[str, str] = field(
         default_factory=lambda: {
@@ -457,6 +465,10 @@ class ResidualConfig:
     )
 
     def __post_init__(self) -> None:
+        if self.shape_metric not in SHAPE_METRICS:
+            raise ValueError(
+                f"shape_metric: {self.shape_metric!r} is not one of {', '.join(SHAPE_METRICS)}"
+            )
         if self.shape_groups not in SHAPE_GROUPS:
             raise ValueError(
                 f"shape_groups: {self.shape_groups!r} is not one of {', '.join(SHAPE_GROUPS)}"
@@ -467,7 +479,9 @@ class ResidualConfig:
         return {
             "weights": dict(self.weights),
             "scales": {
-                "steady_shape": self.shape_scale,
+                "steady_shape": self.shape_scale
+                if self.shape_metric == "waveform"
+                else self.magnitude_scale,
                 "first_slip_time": self.first_slip_time_scale,
                 "first_slip_level": self.first_slip_level_scale,
                 "first_slip_drop": self.first_slip_drop_scale,
@@ -476,6 +490,7 @@ class ResidualConfig:
             },
             "reasons": dict(self.reasons),
             "steady_shape_groups": self.shape_groups,
+            "steady_shape_metric": self.shape_metric,
             "sensor_rolloff": {
                 "order": self.sensor_order,
                 "cutoff_hz": self.sensor_cutoff_hz,
@@ -500,6 +515,25 @@ def _shape_distance(a: np.ndarray, b: np.ndarray) -> float:
     return math.sqrt(max(0.0, 2.0 - 2.0 * float(np.max(cc))))
 
 
+def _magnitude_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Normalised RMS difference of the harmonic magnitudes of two unit-RMS period averages
+    (phase-blind: 0 equal, about 1 for unrelated spectra)."""
+    if a.size != b.size:
+        b = np.interp(
+            np.linspace(0, 1, a.size, endpoint=False), np.linspace(0, 1, b.size, endpoint=False), b
+        )
+    ma = np.abs(np.fft.rfft(a))[1:]
+    mb = np.abs(np.fft.rfft(b))[1:]
+    return math.sqrt(float(np.sum((ma - mb) ** 2)) / max(float(np.sum(ma**2)), 1e-300))
+
+
+def _steady_distance(a: np.ndarray, b: np.ndarray, cfg: ResidualConfig) -> float:
+    """The capped ``steady_shape`` distance of ``cfg.shape_metric``."""
+    if cfg.shape_metric == "magnitude":
+        return min(1.0, _magnitude_distance(a, b) / cfg.magnitude_scale)
+    return min(1.0, _shape_distance(a, b) / cfg.shape_scale)
+
+
 def _pair(a: float, b: float, raw: float, scale: float) -> float:
     fa, fb = math.isfinite(a), math.isfinite(b)
     if not fa and not fb:
@@ -519,7 +553,7 @@ def run_components(
     # multiple-slip and aperiodic motion are speckle (sensitive dependence), and a regime
     # mismatch is the regime component's business
     if m.regime == 1 and s.regime == 1 and m.shape.size and s.shape.size:
-        shape = min(1.0, _shape_distance(m.shape, s.shape) / cfg.shape_scale)
+        shape = _steady_distance(m.shape, s.shape, cfg)
     else:
         shape = math.nan
     ft = _pair(
@@ -602,7 +636,7 @@ def sensor_shape_distances(
     n_points = pairs[0][1].shape.size
     if any(m.shape.size != n_points or s.shape.size != n_points for _, m, s in pairs):
         for i, m, s in pairs:  # mixed feature settings: compared as simulated
-            dist[i] = min(1.0, _shape_distance(m.shape, s.shape) / cfg.shape_scale)
+            dist[i] = _steady_distance(m.shape, s.shape, cfg)
         return math.inf, dist
     a = np.fft.rfft(np.array([m.shape for _, m, _ in pairs]), axis=1)
     b = np.fft.rfft(np.array([s.shape for _, _, s in pairs]), axis=1)
@@ -612,7 +646,13 @@ def sensor_shape_distances(
     rms = np.sqrt(np.mean(np.fft.irfft(bf, n_points, axis=2) ** 2, axis=2))
     cc = np.fft.irfft(a[None] * np.conj(bf), n_points, axis=2) / n_points
     best = np.max(cc, axis=2) / np.where(rms > 0, rms, np.inf)
-    d = np.minimum(1.0, np.sqrt(np.maximum(0.0, 2.0 - 2.0 * best)) / cfg.shape_scale)
+    if cfg.shape_metric == "magnitude":
+        ma = np.abs(a[None, :, 1:])
+        mb = np.abs(bf[:, :, 1:]) / np.where(rms > 0, rms, np.inf)[..., None]
+        raw = np.sqrt(np.sum((ma - mb) ** 2, axis=2) / np.sum(ma**2, axis=2))
+        d = np.minimum(1.0, raw / cfg.magnitude_scale)
+    else:
+        d = np.minimum(1.0, np.sqrt(np.maximum(0.0, 2.0 - 2.0 * best)) / cfg.shape_scale)
     j = int(np.argmin(d.mean(axis=1)))  # the first (flat) on ties
     dist[rows] = d[j]
     return float(cutoffs_hz[j]), dist
