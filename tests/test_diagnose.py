@@ -126,22 +126,28 @@ def test_a_known_or_profiled_sensor_rolloff_is_seen_in_the_steady_shape(helmholt
     assert flat_hz == math.inf and flat[0] < 1e-6
 
 
-def test_steady_shapes_are_compared_per_gesture_which_averages_speckle_out():
-    from playmap.diagnose.residual import (
-        COMPONENTS,
-        ResidualConfig,
-        component_matrix,
-        extract_features,
-    )
+def _sawtooth() -> np.ndarray:
+    """An ideal Helmholtz bridge force of the test string (DURATION_S at FS_HZ)."""
     from playmap.testing import synthetic_helmholtz
 
+    return synthetic_helmholtz(F0_HZ, FS_HZ, DURATION_S, beta=BETA)
+
+
+def _features(x: np.ndarray):
+    """Residual features of a 1 N run of the test string."""
+    from playmap.diagnose.residual import extract_features
+
+    return extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
+
+
+def test_steady_shapes_are_compared_per_gesture_which_averages_speckle_out():
+    from playmap.diagnose.residual import COMPONENTS, ResidualConfig, component_matrix
+
     j = COMPONENTS.index("steady_shape")
-    clean = synthetic_helmholtz(F0_HZ, FS_HZ, DURATION_S, beta=BETA)
+    clean = _sawtooth()
     t = np.arange(clean.size) / FS_HZ
     rng = np.random.default_rng(3)
-
-    def feats(x):
-        return extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
+    feats = _features
 
     # four takes of one steady gesture: the same sawtooth with a ripple of random phase (the
     # run-to-run speckle); the simulations are the ripple-free sawtooth, and then one with a
@@ -174,20 +180,12 @@ def test_steady_shapes_are_compared_per_gesture_which_averages_speckle_out():
 def test_the_magnitude_shape_metric_is_blind_to_phase_but_not_to_rounding():
     from scipy.signal import lfilter
 
-    from playmap.diagnose.residual import (
-        COMPONENTS,
-        ResidualConfig,
-        component_matrix,
-        extract_features,
-    )
+    from playmap.diagnose.residual import COMPONENTS, ResidualConfig, component_matrix
     from playmap.sensor import lowpass
-    from playmap.testing import synthetic_helmholtz
 
     j = COMPONENTS.index("steady_shape")
-    clean = synthetic_helmholtz(F0_HZ, FS_HZ, DURATION_S, beta=BETA)
-
-    def feats(x):
-        return extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
+    clean = _sawtooth()
+    feats = _features
 
     # an all-pass filter (a dispersive sensor, say) moves the harmonics' phases only
     dispersed = feats(lfilter([-0.6, 1.0], [1.0, -0.6], clean))
