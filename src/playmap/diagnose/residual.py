@@ -504,13 +504,19 @@ class ResidualConfig:
         }
 
 
+def _resampled_like(b: np.ndarray, a: np.ndarray) -> np.ndarray:
+    """Period average ``b`` on the phase points of ``a`` (mixed feature settings)."""
+    if a.size == b.size:
+        return b
+    return np.interp(
+        np.linspace(0, 1, a.size, endpoint=False), np.linspace(0, 1, b.size, endpoint=False), b
+    )
+
+
 def _shape_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Normalised RMS difference of two unit-RMS period averages at their best circular
     shift: ``sqrt(2 - 2 max_k corr_k)`` (0 equal, 1.41 uncorrelated)."""
-    if a.size != b.size:
-        b = np.interp(
-            np.linspace(0, 1, a.size, endpoint=False), np.linspace(0, 1, b.size, endpoint=False), b
-        )
+    b = _resampled_like(b, a)
     cc = np.fft.irfft(np.fft.rfft(a) * np.conj(np.fft.rfft(b)), a.size) / a.size
     return math.sqrt(max(0.0, 2.0 - 2.0 * float(np.max(cc))))
 
@@ -518,10 +524,7 @@ def _shape_distance(a: np.ndarray, b: np.ndarray) -> float:
 def _magnitude_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Normalised RMS difference of the harmonic magnitudes of two unit-RMS period averages
     (phase-blind: 0 equal, about 1 for unrelated spectra)."""
-    if a.size != b.size:
-        b = np.interp(
-            np.linspace(0, 1, a.size, endpoint=False), np.linspace(0, 1, b.size, endpoint=False), b
-        )
+    b = _resampled_like(b, a)
     ma = np.abs(np.fft.rfft(a))[1:]
     mb = np.abs(np.fft.rfft(b))[1:]
     return math.sqrt(float(np.sum((ma - mb) ** 2)) / max(float(np.sum(ma**2)), 1e-300))
@@ -644,18 +647,25 @@ def sensor_shape_distances(
     x = np.arange(a.shape[1])[None, None, :] / (period[None, :, None] * cutoffs_hz[:, None, None])
     bf = b[None] * _butterworth(x, cfg.sensor_order)  # (cutoffs, runs, harmonics)
     rms = np.sqrt(np.mean(np.fft.irfft(bf, n_points, axis=2) ** 2, axis=2))
-    cc = np.fft.irfft(a[None] * np.conj(bf), n_points, axis=2) / n_points
-    best = np.max(cc, axis=2) / np.where(rms > 0, rms, np.inf)
     if cfg.shape_metric == "magnitude":
         ma = np.abs(a[None, :, 1:])
         mb = np.abs(bf[:, :, 1:]) / np.where(rms > 0, rms, np.inf)[..., None]
         raw = np.sqrt(np.sum((ma - mb) ** 2, axis=2) / np.sum(ma**2, axis=2))
         d = np.minimum(1.0, raw / cfg.magnitude_scale)
     else:
+        cc = np.fft.irfft(a[None] * np.conj(bf), n_points, axis=2) / n_points
+        best = np.max(cc, axis=2) / np.where(rms > 0, rms, np.inf)
         d = np.minimum(1.0, np.sqrt(np.maximum(0.0, 2.0 - 2.0 * best)) / cfg.shape_scale)
     j = int(np.argmin(d.mean(axis=1)))  # the first (flat) on ties
     dist[rows] = d[j]
     return float(cutoffs_hz[j]), dist
+
+
+def _through_sensor(cfg: ResidualConfig, f0_hz: float | None) -> bool:
+    """Whether simulated steady shapes are seen through a known or profiled sensor."""
+    return f0_hz is not None and (
+        cfg.sensor_cutoff_hz is not None or bool(cfg.sensor_cutoffs_harmonics)
+    )
 
 
 def _mean_shape(features: Sequence[RunFeatures]) -> RunFeatures:
@@ -678,7 +688,7 @@ def _shape_column(
     f0_hz: float | None,
 ) -> np.ndarray:
     """``steady_shape`` distances of runs (NaN where it does not apply)."""
-    if f0_hz is not None and (cfg.sensor_cutoff_hz is not None or cfg.sensor_cutoffs_harmonics):
+    if _through_sensor(cfg, f0_hz):
         return sensor_shape_distances(measured, simulated, f0_hz, cfg)[1]
     return np.array(
         [
@@ -710,7 +720,7 @@ def component_matrix(
     cfg = config or ResidualConfig()
     j = COMPONENTS.index("steady_shape")
     failed = np.array([s is None for s in simulated], dtype=bool)
-    if f0_hz is not None and (cfg.sensor_cutoff_hz is not None or cfg.sensor_cutoffs_harmonics):
+    if _through_sensor(cfg, f0_hz):
         shape = sensor_shape_distances(measured, simulated, f0_hz, cfg)[1]
     else:
         shape = np.where(failed, math.nan, out[:, j])
