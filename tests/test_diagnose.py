@@ -475,14 +475,18 @@ def test_a_none_verdict_says_how_many_runs_would_resolve_the_leading_candidate()
 
 
 def test_folds_span_the_session():
+    from playmap.diagnose.calibrate import GestureSpec
     from playmap.diagnose.search import make_folds
 
-    gestures = [(a, f) for f in FORCES_N for a in ACCELS_M_S2]
-    folds = make_folds(gestures, 3, seed=0)
-    assert sorted(np.concatenate(folds).tolist()) == list(range(len(gestures)))
+    specs = [
+        GestureSpec(f, BETA, BOW_SPEED_M_S, a, DURATION_S) for f in FORCES_N for a in ACCELS_M_S2
+    ]
+    folds = make_folds([g.fold_key() for g in specs], 3, seed=0)
+    assert sorted(np.concatenate(folds).tolist()) == list(range(len(specs)))
     for fold in folds:
-        accels = {gestures[i][0] for i in fold}
-        assert len(accels) >= 2  # every fold spans accelerations
+        # every fold spans the accelerations and the forces
+        assert len({specs[i].accel_m_s2 for i in fold}) >= 2
+        assert len({specs[i].force_n for i in fold}) >= 2
 
 
 def test_takes_of_one_gesture_are_held_out_together_and_resampled_together():

@@ -291,12 +291,8 @@ def diagnose(
             "simulation": {"sample_rate_hz": fs_model},
         },
     )
-    # takes of one gesture share a fold (make_folds); the order is (accel, force, ...)
-    rng_folds = make_folds(
-        [(k[3], k[0], k[1], k[2], k[4]) for k in (g.take_key() for g in gestures)],
-        folds,
-        seed,
-    )
+    # takes of one gesture share a fold (make_folds)
+    rng_folds = make_folds([g.fold_key() for g in gestures], folds, seed)
     popsize = 6
     with _client(workers, n, scheduler) as client:
         ev = Evaluator(

@@ -83,6 +83,13 @@ class GestureSpec:
             round(self.duration_s, 2),
         )
 
+    def fold_key(self) -> tuple[float, float, float, float, float]:
+        """:meth:`take_key` led by the acceleration (-1 for a step start), then the force:
+        the order in which :func:`~playmap.diagnose.search.make_folds` deals the distinct
+        gestures, so that every fold spans both the accelerations and the forces."""
+        force, beta, speed, accel, duration = self.take_key()
+        return (accel, force, beta, speed, duration)
+
     def group_key(self, grouping: str) -> tuple[float, ...] | None:
         """Key of the runs whose steady shapes are compared together
         (:attr:`~playmap.diagnose.residual.ResidualConfig.shape_groups`): ``"take"`` the
