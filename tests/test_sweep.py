@@ -209,6 +209,17 @@ def test_batch_sizer_adapts_to_measured_cost() -> None:
     assert BatchSizer(estimate_s_per_cell=1e-9).size() == BatchSizer(1e-9).max_cells
 
 
+def test_batches_shrink_near_the_end_of_a_sweep() -> None:
+    from playmap.sweep import MIN_TASK_S
+
+    sizer = BatchSizer(estimate_s_per_cell=0.001, target_s=1.0)  # full tasks: 1000 cells
+    assert sizer.tail_size(100_000, threads=2) == 1000  # far from the end: full size
+    assert sizer.tail_size(4000, threads=2) == 500  # a quarter of an even share of the rest
+    floor = round(MIN_TASK_S / 0.001)
+    assert sizer.tail_size(900, threads=2) == floor  # never below MIN_TASK_S of work
+    assert sizer.tail_size(50, threads=2) == 50  # the last cells
+
+
 # -- executor --------------------------------------------------------------------------------
 def warmup_loaded() -> bool:
     return "playmap.warmup" in sys.modules

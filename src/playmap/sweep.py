@@ -49,6 +49,10 @@ TARGET_CHUNK_S = 6.0
 MAX_CHUNK_CELLS = 65536
 #: Largest batch handed to one worker, cells.
 MAX_BATCH_CELLS = 100_000
+#: Near the end of a sweep, batches shrink to a share of what is left (guided scheduling), so
+#: that the workers finish together, but never below this much work, s (a task costs the
+#: driver about 5 ms: docs/scaling.md).
+MIN_TASK_S = 0.2
 
 CellFn = Callable[[Cell], Mapping[str, Any]]
 
@@ -165,6 +169,16 @@ class BatchSizer:
         """Cells for the next task."""
         return int(min(self.max_cells, max(1, round(self.target_s / self.s_per_cell))))
 
+    def tail_size(self, remaining: int, threads: int) -> int:
+        """Cells for the next task when ``remaining`` cells are still to be handed out to
+        ``threads`` worker threads: :meth:`size`, or less near the end, a quarter of an even
+        share of what is left (each thread also has tasks queued), down to :data:`MIN_TASK_S`
+        of work. A thread that gets the last full-size task would otherwise finish up to a
+        task's time after the others."""
+        floor = max(1, round(MIN_TASK_S / self.s_per_cell))
+        guided = max(floor, math.ceil(remaining / (4 * threads)))
+        return int(min(self.size(), guided, remaining))
+
 
 def _batches(
     grid: SweepGrid,
@@ -176,12 +190,13 @@ def _batches(
     """Cut ``cells`` (in chunk order) into batches, sized when each is requested.
 
     Early batches are kept small enough that every worker gets one while the first timing
-    comes in (no more than the cells divided evenly over the threads).
+    comes in (no more than the cells divided evenly over the threads); the last ones shrink
+    (:meth:`BatchSizer.tail_size`).
     """
     start = 0
     n = len(cells)
     while start < n:
-        size = sizer.size()
+        size = sizer.tail_size(n - start, threads)
         if not sizer.timed:
             size = max(1, min(size, math.ceil(n / (2 * threads))))
         yield Batch(grid=grid, flats=cells[start : start + size], cell_fn=cell_fn)
