@@ -45,20 +45,13 @@ def _time_ms(fn: object, repeats: int) -> tuple[float, float]:
 
 def _sweep_cells_ms(n_cells: int) -> float:
     """Mean ms to classify each of ``n_cells`` distinct cells of the 200 x 200 map once."""
-    from pathlib import Path
+    from sweep import CONFIG, grid_overrides  # benchmarks/sweep.py: the map it times
 
     from playmap.classify import classify_run
     from playmap.config import load_sweep_config
     from playmap.grid import SweepGrid
 
-    config = Path(__file__).resolve().parents[1] / "configs" / "schelleng-cello-d.toml"
-    sets = [
-        "simulation.sample_rate_hz=44100",
-        "gesture.duration_s=0.5",
-        "grid.force.num=200",
-        "grid.beta.num=200",
-    ]
-    grid = SweepGrid.from_sweep_config(load_sweep_config(config, sets))
+    grid = SweepGrid.from_sweep_config(load_sweep_config(CONFIG, grid_overrides(200, 200)))
     flats = np.random.default_rng(0).choice(grid.size, n_cells, replace=False)
     runs = [simulate(grid.cell(int(f)).config, record="bridge") for f in np.sort(flats)]
     classify_run(runs[0])  # compiled before timing
