@@ -267,6 +267,36 @@ def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypat
     assert not (tmp_path / "r.json").exists()
 
 
+def test_declared_losses_set_the_nominal_model_and_bad_ones_are_refused_first(
+    tmp_path, monkeypatch
+):
+    import playmap.diagnose.calibrate as cal
+    from playmap.diagnose import _nominal_string, diagnose
+    from playmap.io.session import read_session
+
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    toml = folder / "instrument.toml"
+    plain = toml.read_text()
+    string = _nominal_string(read_session(folder))
+    assert set(string) == {"f0_hz", "z0_kg_s"}  # nothing declared: the model's defaults
+    toml.write_text(plain.replace("[string]", "[string]\nq_first = 350.0\nq_ref = 90.0"))
+    string = _nominal_string(read_session(folder))
+    assert (string["q_first"], string["q_ref"]) == (350.0, 90.0)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated before validating the session")
+
+    monkeypatch.setattr(cal, "simulate_features", boom)
+    for bad, rule in (
+        ("q_first = -1.0", "q_first must be a finite number > 0"),
+        ("q_first = 500.0\nq_ref = 10000.0", "q_ref is 10000; with q_first = 500 it must lie"),
+    ):
+        toml.write_text(plain.replace("[string]", f"[string]\n{bad}"))
+        with pytest.raises(InputError, match=rf"instrument\.toml: \[string\] {rule}"):
+            diagnose(folder, tmp_path / "r.json", workers=0)
+        assert not (tmp_path / "r.json").exists()
+
+
 def test_a_model_rate_too_coarse_for_the_bow_position_is_refused_first(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 

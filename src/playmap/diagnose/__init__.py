@@ -178,6 +178,37 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     return dataclasses.replace(rcfg, sensor_cutoff_hz=float(cutoff), sensor_order=order)
 
 
+#: ``[string]`` keys of ``instrument.toml`` that set the nominal model's losses. They are not
+#: fitted (docs/design/residual-metric.md, "Known limits"), so a measured Q belongs here.
+LOSS_KEYS = ("q_first", "q_ref", "q_ref_hz")
+
+
+def _nominal_string(session: Any) -> dict[str, float]:
+    """The ``[string]`` section of the base model: the session's f0 and Z0, and the losses
+    where ``instrument.toml`` gives them (else the model's defaults). Refuses a bad loss value
+    naming the file and key."""
+    from playmap.config import SimConfig, build
+    from playmap.errors import InputError
+
+    table = session.instrument.get("string", {})  # a table: read_session checked it
+    where = str(Path(session.path) / "instrument.toml")
+    string = {"f0_hz": float(session.f0_hz), "z0_kg_s": float(session.z0_kg_s)}
+    for key in LOSS_KEYS:
+        value = table.get(key)
+        if value is None:
+            continue
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not ok or not (math.isfinite(value) and value > 0):
+            raise InputError(where, f"[string] {key} must be a finite number > 0, got {value!r}")
+        string[key] = float(value)
+    try:
+        build(SimConfig, {"string": string})
+    except InputError as exc:  # e.g. a q_ref that no loss model with this q_first reaches
+        section, _, key = exc.source.partition(".")
+        raise InputError(where, f"[{section}] {key} {exc.rule}") from None
+    return string
+
+
 def diagnose(
     session_path: str | Path,
     report_path: str | Path,
@@ -243,6 +274,7 @@ def diagnose(
     rcfg = residual or ResidualConfig()
     session = read_session(session_path)  # refuses a bad session before any work
     rcfg = _with_known_sensor(rcfg, session)
+    string = _nominal_string(session)
     report_path = Path(report_path)
     n = len(session.runs)
     if sample_rate_hz is not None:
@@ -284,13 +316,7 @@ def diagnose(
     say(f"[2/7] classified {n} runs: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
 
     fs_model = sample_rate_hz or _model_rate(rates, [g.beta for g in gestures], session.f0_hz)
-    nominal = build(
-        SimConfig,
-        {
-            "string": {"f0_hz": session.f0_hz, "z0_kg_s": session.z0_kg_s},
-            "simulation": {"sample_rate_hz": fs_model},
-        },
-    )
+    nominal = build(SimConfig, {"string": string, "simulation": {"sample_rate_hz": fs_model}})
     # takes of one gesture share a fold (make_folds)
     rng_folds = make_folds([g.fold_key() for g in gestures], folds, seed)
     popsize = 6
@@ -513,6 +539,12 @@ def diagnose(
             "ranking": list(decision.ranking),
             "indistinguishable_from_best": list(decision.indistinguishable),
             "sensor_rolloff_hz": sensor_hz,
+            "nominal_losses": {
+                "q_first": nominal.string.q_first,
+                "q_ref": nominal.string.reference_q,
+                "q_ref_hz": nominal.string.q_ref_hz,
+                "from_instrument_toml": [k for k in LOSS_KEYS if k in string],
+            },
         },
         traces=traces,
     )
