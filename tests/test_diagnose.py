@@ -645,6 +645,8 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
     folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(1.0, 4.0))
     toml = folder / "instrument.toml"  # the session declares its sensor (the one it used)
     toml.write_text(toml.read_text() + "\n[sensor]\ncutoff_hz = 6000.0\norder = 2\n")
+    # and a string Q other than the model's default 500, which the base model must then use
+    toml.write_text(toml.read_text().replace("[string]", "[string]\nq_first = 450.0", 1))
     report = tmp_path / "out" / "r.json"
     config = tmp_path / "out" / "improved.toml"
     result = CliRunner().invoke(
@@ -685,6 +687,11 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
     assert data["settings"]["sensor_rolloff_hz"] == {"before": 6000.0, "after": 6000.0}
     assert data["weights"]["sensor_rolloff"]["cutoff_hz"] == 6000.0
     assert "Sensor roll-off applied" in (report.parent / "r.md").read_text()
+    # the declared losses set the base model, the improved config and the summary
+    losses = data["settings"]["nominal_losses"]
+    assert (losses["q_first"], losses["from_instrument_toml"]) == (450.0, ["q_first"])
+    assert load_sweep_config(config).sim.string.q_first == 450.0
+    assert "from instrument.toml (q_first)" in (report.parent / "r.md").read_text()
 
 
 @pytest.mark.slow

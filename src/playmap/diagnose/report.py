@@ -193,6 +193,21 @@ class Report:
                 f"{order}): "
                 + ", ".join(f"{k} {_fmt(v)} Hz" if v else f"{k} flat" for k, v in rolloff.items()),
             ]
+        losses = self.settings.get("nominal_losses")
+        if losses:
+            declared = losses.get("from_instrument_toml") or []
+            lines += [
+                "",
+                f"String losses of the base model (not fitted): Q {_fmt(losses['q_first'])} "
+                f"at the first partial, {_fmt(losses['q_ref'])} at {_fmt(losses['q_ref_hz'])} "
+                "Hz; "
+                + (
+                    "from instrument.toml (" + ", ".join(declared) + ")"
+                    if declared
+                    else "the model's defaults (instrument.toml may give q_first, q_ref)"
+                )
+                + ".",
+            ]
         lines += [
             "",
             f"Noise spread: {self.noise.get('method', '')}",
