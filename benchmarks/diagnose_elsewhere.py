@@ -16,6 +16,9 @@ physics and measurement chain differ from the model's in every way the model doe
 sessions; ``--runs 48`` uses the 6 x 8 grid of ``benchmarks/diagnose.py`` (still 0.3 s).
 ``--takes N`` records every gesture N times, each take's actual force 0.5 % (standard
 deviation) off the manifest's, as a bowing machine's force control gives.
+``--declare-losses`` writes the generator's string Q (``q_first``, ``q_ref``) into each
+session's ``instrument.toml``, as a user who has measured them would (the diagnosis does not
+fit the losses).
 Prints one JSON line per session (verdict, errors before and after, the threshold, every
 candidate's held-out error) and a last line with the summary. Slow: about two minutes per
 session of 16 runs on 2 cores.
@@ -29,7 +32,7 @@ could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
         [--seed 1] [--workers 2] [--runs 16|48] [--takes 1] [--model-rate-hz 88200]
-        [--keep DIR]
+        [--declare-losses] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -81,10 +84,18 @@ DURATION_S = 0.3
 TAKE_FORCE_JITTER = 0.005
 
 
-def write_session(root: Path, effect: str, seed: int, runs: int = 16, takes: int = 1) -> Path:
+def write_session(
+    root: Path,
+    effect: str,
+    seed: int,
+    runs: int = 16,
+    takes: int = 1,
+    declare_losses: bool = False,
+) -> Path:
     """A session of the other generator with ``effect`` hidden in it: 16 gestures (4 forces x 4
     accelerations) or 48 (6 x 8), each recorded ``takes`` times (the actual force of each take
-    off the manifest's by :data:`TAKE_FORCE_JITTER`)."""
+    off the manifest's by :data:`TAKE_FORCE_JITTER`); with ``declare_losses`` its
+    ``instrument.toml`` gives the generator's string Q."""
     from playmap.sensor import SensorModel
     from playmap.testing import sim_config, write_simulated_session
 
@@ -98,7 +109,7 @@ def write_session(root: Path, effect: str, seed: int, runs: int = 16, takes: int
     )
     forces, accels = (FORCES_48_N, ACCELS_48_M_S2) if runs == 48 else (FORCES_N, ACCELS_M_S2)
     gestures = [(f, a) for f in forces for a in accels for _take in range(takes)]
-    return write_simulated_session(
+    folder = write_simulated_session(
         root,
         truth,
         gestures,
@@ -109,6 +120,11 @@ def write_session(root: Path, effect: str, seed: int, runs: int = 16, takes: int
         duration_s=DURATION_S,
         force_jitter=TAKE_FORCE_JITTER if takes > 1 else 0.0,
     )
+    if declare_losses:
+        toml = folder / "instrument.toml"
+        q = f"q_first = {GENERATOR['string.q_first']}\nq_ref = {GENERATOR['string.q_ref']}"
+        toml.write_text(toml.read_text().replace("[string]", f"[string]\n{q}", 1))
+    return folder
 
 
 def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
@@ -140,11 +156,12 @@ def diagnose_one(
     runs: int = 16,
     model_rate_hz: float | None = None,
     takes: int = 1,
+    declare_losses: bool = False,
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
     t0 = time.perf_counter()
-    folder = write_session(root / effect, effect, seed, runs, takes)
+    folder = write_session(root / effect, effect, seed, runs, takes, declare_losses)
     diagnose(
         folder,
         root / effect / "out" / "report.json",
@@ -187,6 +204,11 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         help="the model's rate (default: the diagnosis's)",
     )
+    parser.add_argument(
+        "--declare-losses",
+        action="store_true",
+        help="give the generator's string Q in instrument.toml",
+    )
     parser.add_argument("--keep", type=Path, default=None, help="keep the sessions here")
     args = parser.parse_args(argv)
     effects = [e for e in args.effects.split(",") if e]
@@ -202,7 +224,14 @@ def main(argv: list[str] | None = None) -> int:
     try:
         for effect in effects:
             res = diagnose_one(
-                root, effect, args.seed, args.workers, args.runs, args.model_rate_hz, args.takes
+                root,
+                effect,
+                args.seed,
+                args.workers,
+                args.runs,
+                args.model_rate_hz,
+                args.takes,
+                args.declare_losses,
             )
             results.append(res)
             print(json.dumps(res), flush=True)
@@ -219,6 +248,7 @@ def main(argv: list[str] | None = None) -> int:
         "seed": args.seed,
         "runs": args.runs,
         "takes": args.takes,
+        "declared_losses": args.declare_losses,
     }
     print(json.dumps(summary), flush=True)
     return 0
