@@ -154,6 +154,12 @@ def improved_sweep_toml(
     return header + dumps_toml(data)
 
 
+def _positive_number(value: Any) -> bool:
+    """True for a finite TOML number > 0 (not a boolean, a string or NaN)."""
+    number = isinstance(value, int | float) and not isinstance(value, bool)
+    return number and math.isfinite(value) and value > 0
+
+
 def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     """``rcfg`` with the sensor of ``instrument.toml``'s ``[sensor]`` table, if it has one:
     ``cutoff_hz`` (the -3 dB frequency of the sensor's roll-off, Hz) and ``order`` (of a
@@ -170,8 +176,7 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     order = table.get("order", 2)
     if cutoff is None:
         return rcfg
-    ok = isinstance(cutoff, int | float) and not isinstance(cutoff, bool)
-    if not ok or not (math.isfinite(cutoff) and cutoff > 0):
+    if not _positive_number(cutoff):
         raise InputError(where, "[sensor] cutoff_hz must be a finite number > 0 (Hz)")
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 8:
         raise InputError(where, "[sensor] order must be an integer from 1 to 8")
@@ -197,8 +202,7 @@ def _nominal_string(session: Any) -> dict[str, float]:
         value = table.get(key)
         if value is None:
             continue
-        ok = isinstance(value, int | float) and not isinstance(value, bool)
-        if not ok or not (math.isfinite(value) and value > 0):
+        if not _positive_number(value):
             raise InputError(where, f"[string] {key} must be a finite number > 0, got {value!r}")
         string[key] = float(value)
     try:
