@@ -14,6 +14,8 @@ physics and measurement chain differ from the model's in every way the model doe
 
 16 runs (4 forces x 4 accelerations, cello D, beta 0.0899, 0.1 m/s, 0.3 s) like the test
 sessions; ``--runs 48`` uses the 6 x 8 grid of ``benchmarks/diagnose.py`` (still 0.3 s).
+``--string violin_a`` bows a violin A string instead (beta 0.1, 0.2 m/s, smaller forces),
+its physics at 264.6 kHz.
 ``--takes N`` records every gesture N times, each take's actual force 0.5 % (standard
 deviation) off the manifest's, as a bowing machine's force control gives.
 ``--declare-losses`` writes the generator's string Q (``q_first``, ``q_ref``) into each
@@ -32,7 +34,7 @@ could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
         [--seed 1] [--workers 2] [--runs 16|48] [--takes 1] [--model-rate-hz 88200]
-        [--declare-losses] [--keep DIR]
+        [--declare-losses] [--string cello_d|violin_a] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ import shutil
 import sys
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -77,9 +80,48 @@ ACCELS_M_S2 = (0.5, 1.0, 2.0, 4.0)
 #: ``--runs 48``: the grid of ``benchmarks/diagnose.py`` (6 forces x 8 accelerations).
 FORCES_48_N = (0.3, 0.4, 0.55, 0.7, 0.9, 1.1)
 ACCELS_48_M_S2 = (0.5, 0.7, 1.0, 1.4, 2.0, 2.8, 4.0, 5.6)
-BETA = 0.0899
-BOW_SPEED_M_S = 0.1
 DURATION_S = 0.3
+
+
+@dataclass(frozen=True, kw_only=True)
+class StringSetup:
+    """``--string``: the instrument's string and how it is bowed and simulated."""
+
+    overrides: dict[str, Any]  # on top of GENERATOR
+    f0_hz: float
+    z0_kg_s: float
+    forces_n: tuple[float, ...]
+    accels_m_s2: tuple[float, ...]
+    forces_48_n: tuple[float, ...]
+    accels_48_m_s2: tuple[float, ...] = ACCELS_48_M_S2
+    beta: float
+    bow_speed_m_s: float
+
+
+STRINGS: dict[str, StringSetup] = {
+    "cello_d": StringSetup(
+        overrides={},
+        f0_hz=146.8,
+        z0_kg_s=0.55,
+        forces_n=FORCES_N,
+        accels_m_s2=ACCELS_M_S2,
+        forces_48_n=FORCES_48_N,
+        beta=0.0899,
+        bow_speed_m_s=0.1,
+    ),
+    # a higher string, bowed faster with less force; its physics at 264.6 kHz, a rate that
+    # no default model rate of 44.1 kHz recordings shares
+    "violin_a": StringSetup(
+        overrides={"string.preset": "violin_a", "simulation.sample_rate_hz": 264600.0},
+        f0_hz=440.0,
+        z0_kg_s=0.20,
+        forces_n=(0.15, 0.25, 0.4, 0.6),
+        accels_m_s2=(1.0, 2.0, 4.0, 8.0),
+        forces_48_n=(0.15, 0.2, 0.25, 0.3, 0.4, 0.6),
+        beta=0.1,
+        bow_speed_m_s=0.2,
+    ),
+}
 #: ``--takes``: relative spread of each take's actual force (a bowing machine's force control).
 TAKE_FORCE_JITTER = 0.005
 
@@ -91,15 +133,17 @@ def write_session(
     runs: int = 16,
     takes: int = 1,
     declare_losses: bool = False,
+    string: str = "cello_d",
 ) -> Path:
     """A session of the other generator with ``effect`` hidden in it: 16 gestures (4 forces x 4
-    accelerations) or 48 (6 x 8), each recorded ``takes`` times (the actual force of each take
-    off the manifest's by :data:`TAKE_FORCE_JITTER`); with ``declare_losses`` its
-    ``instrument.toml`` gives the generator's string Q."""
+    accelerations) or 48 (6 x 8) on ``string`` (:data:`STRINGS`), each recorded ``takes``
+    times (the actual force of each take off the manifest's by :data:`TAKE_FORCE_JITTER`);
+    with ``declare_losses`` its ``instrument.toml`` gives the generator's string Q."""
     from playmap.sensor import SensorModel
     from playmap.testing import sim_config, write_simulated_session
 
-    truth = sim_config({**GENERATOR, **EFFECTS[effect]})
+    setup = STRINGS[string]
+    truth = sim_config({**GENERATOR, **setup.overrides, **EFFECTS[effect]})
     sensor = SensorModel(
         sample_rate_hz=44100.0,
         cutoff_hz=4500.0,
@@ -107,7 +151,10 @@ def write_session(
         dc_offset=-0.02,
         hum_rms_ratio=0.02,
     )
-    forces, accels = (FORCES_48_N, ACCELS_48_M_S2) if runs == 48 else (FORCES_N, ACCELS_M_S2)
+    if runs == 48:
+        forces, accels = setup.forces_48_n, setup.accels_48_m_s2
+    else:
+        forces, accels = setup.forces_n, setup.accels_m_s2
     gestures = [(f, a) for f in forces for a in accels for _take in range(takes)]
     folder = write_simulated_session(
         root,
@@ -115,10 +162,11 @@ def write_session(
         gestures,
         sensor,
         seed=seed,
-        beta=BETA,
-        bow_speed_m_s=BOW_SPEED_M_S,
+        beta=setup.beta,
+        bow_speed_m_s=setup.bow_speed_m_s,
         duration_s=DURATION_S,
         force_jitter=TAKE_FORCE_JITTER if takes > 1 else 0.0,
+        instrument={"string": {"f0_hz": setup.f0_hz, "z0_kg_s": setup.z0_kg_s}},
     )
     if declare_losses:
         toml = folder / "instrument.toml"
@@ -127,7 +175,7 @@ def write_session(
     return folder
 
 
-def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
+def truth_error(folder: Path, effect: str, sample_rate_hz: float, string: str = "cello_d") -> float:
     """The session error of the generator's own model at ``sample_rate_hz`` (no fitting)."""
     from playmap.diagnose.calibrate import Evaluator, GestureSpec
     from playmap.diagnose.residual import FeatureConfig, extract_features
@@ -142,7 +190,12 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float) -> float:
         accel = None if r.step_start else r.accel_m_s2
         gestures.append(GestureSpec(r.force_n, r.beta, r.bow_speed_m_s, accel, x.size / fs))
     truth = sim_config(
-        {**GENERATOR, **EFFECTS[effect], "simulation.sample_rate_hz": sample_rate_hz}
+        {
+            **GENERATOR,
+            **STRINGS[string].overrides,
+            **EFFECTS[effect],
+            "simulation.sample_rate_hz": sample_rate_hz,
+        }
     )
     ev = Evaluator(truth, gestures, measured, session.f0_hz)
     return float(ev.losses(("truth",), truth, range(len(gestures))).mean())
@@ -157,11 +210,12 @@ def diagnose_one(
     model_rate_hz: float | None = None,
     takes: int = 1,
     declare_losses: bool = False,
+    string: str = "cello_d",
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
     t0 = time.perf_counter()
-    folder = write_session(root / effect, effect, seed, runs, takes, declare_losses)
+    folder = write_session(root / effect, effect, seed, runs, takes, declare_losses, string)
     diagnose(
         folder,
         root / effect / "out" / "report.json",
@@ -171,9 +225,11 @@ def diagnose_one(
     )
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
-    floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"])
+    floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"], string)
     return {
         "hidden": effect,
+        "string": string,
+        "model_rate_hz": data["settings"]["model_sample_rate_hz"],
         "runs": runs * takes,
         "takes": takes,
         "named": data["best_effect"],
@@ -209,6 +265,12 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="give the generator's string Q in instrument.toml",
     )
+    parser.add_argument(
+        "--string",
+        choices=tuple(STRINGS),
+        default="cello_d",
+        help="the instrument's string (violin_a: physics at 264.6 kHz, beta 0.1, 0.2 m/s)",
+    )
     parser.add_argument("--keep", type=Path, default=None, help="keep the sessions here")
     args = parser.parse_args(argv)
     effects = [e for e in args.effects.split(",") if e]
@@ -232,6 +294,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.model_rate_hz,
                 args.takes,
                 args.declare_losses,
+                args.string,
             )
             results.append(res)
             print(json.dumps(res), flush=True)
@@ -249,6 +312,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "takes": args.takes,
         "declared_losses": args.declare_losses,
+        "string": args.string,
     }
     print(json.dumps(summary), flush=True)
     return 0

@@ -267,6 +267,7 @@ def write_simulated_session(
     duration_s: float,
     name: str = "session",
     force_jitter: float = 0.0,
+    instrument: Mapping[str, Any] | None = _DEFAULT_INSTRUMENT,
 ) -> Path:
     """A session recorded from playmap's own simulator and returns its folder.
 
@@ -277,6 +278,7 @@ def write_simulated_session(
     ``truth`` contains beyond the manifest's gesture columns. ``force_jitter``: relative
     standard deviation of each run's actual force about the manifest's (a bowing machine's
     force control; drawn from the same generator), so repeated gestures are distinct takes.
+    ``instrument``: the session's ``instrument.toml`` (as :func:`write_session`).
     """
     import dataclasses
 
@@ -309,7 +311,9 @@ def write_simulated_session(
                 "format": "wavf32",
             }
         )
-    return write_session(root, runs, name=name, sample_rate_hz=rate, duration_s=duration_s)
+    return write_session(
+        root, runs, name=name, sample_rate_hz=rate, duration_s=duration_s, instrument=instrument
+    )
 
 
 #: The test bowing machine's instrument: friction unlike the model defaults (0.8, 0.3, 0.2 m/s),
