@@ -126,6 +126,11 @@ STRINGS: dict[str, StringSetup] = {
 TAKE_FORCE_JITTER = 0.005
 
 
+def generator_physics(effect: str, string: str) -> dict[str, Any]:
+    """The generator's physics (dotted config paths): its base, the string's and the effect's."""
+    return {**GENERATOR, **STRINGS[string].overrides, **EFFECTS[effect]}
+
+
 def write_session(
     root: Path,
     effect: str,
@@ -143,7 +148,7 @@ def write_session(
     from playmap.testing import sim_config, write_simulated_session
 
     setup = STRINGS[string]
-    truth = sim_config({**GENERATOR, **setup.overrides, **EFFECTS[effect]})
+    truth = sim_config(generator_physics(effect, string))
     sensor = SensorModel(
         sample_rate_hz=44100.0,
         cutoff_hz=4500.0,
@@ -190,12 +195,7 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float, string: str = 
         accel = None if r.step_start else r.accel_m_s2
         gestures.append(GestureSpec(r.force_n, r.beta, r.bow_speed_m_s, accel, x.size / fs))
     truth = sim_config(
-        {
-            **GENERATOR,
-            **STRINGS[string].overrides,
-            **EFFECTS[effect],
-            "simulation.sample_rate_hz": sample_rate_hz,
-        }
+        {**generator_physics(effect, string), "simulation.sample_rate_hz": sample_rate_hz}
     )
     ev = Evaluator(truth, gestures, measured, session.f0_hz)
     return float(ev.losses(("truth",), truth, range(len(gestures))).mean())
