@@ -265,6 +265,33 @@ def test_progress_bar_renders_counts_rate_and_eta() -> None:
     assert quiet.getvalue() == ""
 
 
+def test_progress_bar_shows_at_once_and_says_so_when_nothing_finishes() -> None:
+    """A bar is drawn at 0 when the work starts, and one that stands at 0 for its idle time
+    prints the notice once (a first run compiles the kernels); progress, or the end of the
+    work, silences it."""
+    idle = io.StringIO()
+    bar = executor.ProgressBar(4, stream=idle, idle_notice=(0.05, "still compiling"))
+    assert "0/4 cells" in idle.getvalue()
+    deadline = time.monotonic() + 5.0
+    while "still compiling" not in idle.getvalue() and time.monotonic() < deadline:
+        time.sleep(0.01)
+    time.sleep(0.1)
+    bar.update(4)
+    bar.close()
+    assert idle.getvalue().count("still compiling\n") == 1
+    assert "4/4 cells" in idle.getvalue().rsplit("still compiling", 1)[1]
+    for early in ("progress", "closed"):
+        buf = io.StringIO()
+        bar = executor.ProgressBar(4, stream=buf, idle_notice=(0.05, "still compiling"))
+        bar.update(1) if early == "progress" else bar.close()
+        time.sleep(0.3)
+        assert "still compiling" not in buf.getvalue(), early
+    quiet = io.StringIO()
+    executor.ProgressBar(4, stream=quiet, enabled=False, idle_notice=(0.01, "x"))
+    time.sleep(0.1)
+    assert quiet.getvalue() == ""
+
+
 @pytest.mark.integration
 def test_local_cluster_with_two_workers_equals_serial(tmp_path: Path) -> None:
     serial = tmp_path / "serial.zarr"
@@ -592,9 +619,10 @@ def test_the_worker_warm_up_loads_the_kernels_in_a_thread() -> None:
 
     from playmap import warmup
 
-    warmup.dask_setup(worker=None)
-    threads = [t for t in threading.enumerate() if t.name == "playmap-warmup"]
-    assert threads and all(t.daemon for t in threads)
-    for t in threads:
-        t.join(timeout=600)
-        assert not t.is_alive()
+    thread = warmup.dask_setup(worker=None)
+    # (found by name it could be gone already: warm, in a loaded process, it takes ms)
+    assert isinstance(thread, threading.Thread) and thread.daemon
+    assert thread.name == "playmap-warmup"
+    thread.join(timeout=600)
+    assert not thread.is_alive()
+    warmup.warm()  # what the thread ran (errors there are suppressed) runs without error

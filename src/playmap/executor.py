@@ -17,6 +17,7 @@ import contextlib
 import itertools
 import os
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import IO, Any, TypeVar
@@ -221,6 +222,10 @@ class ProgressBar:
         Text in front of the bar.
     unit
         What is counted.
+    idle_notice
+        ``(seconds, text)``: if nothing is done ``seconds`` after the bar starts, print
+        ``text`` once above it (a first run compiles the kernels for a minute or more, and a
+        bar standing at 0 would look like a hang).
     """
 
     def __init__(
@@ -231,6 +236,7 @@ class ProgressBar:
         enabled: bool = True,
         label: str = "sweep",
         unit: str = "cells",
+        idle_notice: tuple[float, str] | None = None,
     ) -> None:
         self.total = max(0, int(total))
         self.unit = unit
@@ -240,15 +246,29 @@ class ProgressBar:
         self.label = label
         self._start = time.perf_counter()
         self._last = 0.0
+        self._lock = threading.Lock()  # the idle notice draws from a timer thread
+        self._timer: threading.Timer | None = None
+        if enabled and self.total:
+            self.update(0)  # the bar at 0 at once: the work has started
+            if idle_notice is not None:
+                seconds, text = idle_notice
+                self._timer = threading.Timer(seconds, self._notice_if_idle, args=(text,))
+                self._timer.daemon = True
+                self._timer.start()
+
+    def _notice_if_idle(self, text: str) -> None:
+        if self.done == 0:
+            self.message(text)
 
     def update(self, n: int) -> None:
         """Count ``n`` more items as done and redraw if due."""
-        self.done = min(self.total, self.done + n)
-        now = time.perf_counter()
-        if self.enabled and (now - self._last >= 0.1 or self.done >= self.total):
-            self._last = now
-            self.stream.write("\r" + self.render(now - self._start))
-            self.stream.flush()
+        with self._lock:
+            self.done = min(self.total, self.done + n)
+            now = time.perf_counter()
+            if self.enabled and (now - self._last >= 0.1 or self.done >= self.total):
+                self._last = now
+                self.stream.write("\r" + self.render(now - self._start))
+                self.stream.flush()
 
     def render(self, elapsed_s: float) -> str:
         """The bar's text after ``elapsed_s`` seconds."""
@@ -268,10 +288,11 @@ class ProgressBar:
     def message(self, text: str) -> None:
         """Print a line of text above the bar (the bar is redrawn under it)."""
         if self.enabled:
-            now = time.perf_counter()
-            blank = " " * len(self.render(now - self._start))
-            self.stream.write(f"\r{blank}\r{text}\n" + self.render(now - self._start))
-            self.stream.flush()
+            with self._lock:
+                now = time.perf_counter()
+                blank = " " * len(self.render(now - self._start))
+                self.stream.write(f"\r{blank}\r{text}\n" + self.render(now - self._start))
+                self.stream.flush()
 
     def finish(self) -> None:
         """Count everything as done (work estimated from above needed less) and end the line."""
@@ -280,6 +301,8 @@ class ProgressBar:
 
     def close(self) -> None:
         """End the line."""
+        if self._timer is not None:
+            self._timer.cancel()
         if self.enabled:
             self.stream.write("\n")
             self.stream.flush()

@@ -502,6 +502,7 @@ def _drive(
     the workers compute while the driver writes the template.
     """
     from playmap import executor
+    from playmap.warmup import IDLE_NOTICE
 
     regions = store.pending_regions()
     cells = (
@@ -517,7 +518,7 @@ def _drive(
     tasks = 0
     if len(cells):
         buffers: dict[int, _ChunkBuffer] = {}
-        bar = executor.ProgressBar(len(cells), enabled=progress)
+        bar = executor.ProgressBar(len(cells), enabled=progress, idle_notice=IDLE_NOTICE)
         use_dask = not (workers == 0 and not scheduler)
         ctx: Any = (
             executor.open_client(workers, scheduler)

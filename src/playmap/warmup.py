@@ -15,6 +15,16 @@ import contextlib
 import threading
 from typing import Any
 
+#: The progress bars' notice when nothing has finished after a while (``ProgressBar``'s
+#: ``idle_notice``): warm, a task of a sweep takes about 1.5 s and a diagnosis's first
+#: simulations well under a second, so 20 s without any result is almost always the first run
+#: on a machine compiling the kernels (1-3 minutes on 2 cores, once: numba caches them).
+IDLE_NOTICE: tuple[float, str] = (
+    20.0,
+    "playmap: nothing has finished after 20 s. The first run on a machine compiles the "
+    "kernels (1-3 minutes, once; later runs load them from numba's cache).",
+)
+
 
 def warm() -> None:
     """Import what a cell needs and simulate and classify a 10 ms run (kernels loaded)."""
@@ -31,6 +41,9 @@ def _warm_quietly() -> None:
         warm()
 
 
-def dask_setup(worker: Any) -> None:
-    """``distributed``'s preload hook: start :func:`warm` in a daemon thread."""
-    threading.Thread(target=_warm_quietly, name="playmap-warmup", daemon=True).start()
+def dask_setup(worker: Any) -> threading.Thread:
+    """``distributed``'s preload hook: start :func:`warm` in a daemon thread (returned; the
+    hook's caller ignores it)."""
+    thread = threading.Thread(target=_warm_quietly, name="playmap-warmup", daemon=True)
+    thread.start()
+    return thread
