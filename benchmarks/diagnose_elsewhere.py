@@ -20,7 +20,8 @@ its physics at 264.6 kHz.
 deviation) off the manifest's, as a bowing machine's force control gives.
 ``--declare-losses`` writes the generator's string Q (``q_first``, ``q_ref``) into each
 session's ``instrument.toml``, as a user who has measured them would (the diagnosis does not
-fit the losses).
+fit the losses). ``--declare-sensor`` writes its sensor's roll-off there (``[sensor]``
+``cutoff_hz = 4500``, ``order = 2``), as a user who knows the sensor would.
 Prints one JSON line per session (verdict, errors before and after, the threshold, every
 candidate's held-out error) and a last line with the summary. Slow: about two minutes per
 session of 16 runs on 2 cores.
@@ -34,7 +35,7 @@ could reach on that session.
 
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
         [--seed 1] [--workers 2] [--runs 16|48] [--takes 1] [--model-rate-hz 88200]
-        [--declare-losses] [--string cello_d|violin_a] [--keep DIR]
+        [--declare-losses] [--declare-sensor] [--string cello_d|violin_a] [--keep DIR]
 """
 
 from __future__ import annotations
@@ -56,6 +57,9 @@ GENERATOR: dict[str, Any] = {
     "string.q_first": 350.0,
     "string.q_ref": 90.0,
 }
+#: The generator's sensor roll-off: -3 dB frequency, Hz, and Butterworth order.
+SENSOR_CUTOFF_HZ = 4500.0
+SENSOR_ORDER = 2
 #: Each hidden effect, with parameters off the model's defaults.
 EFFECTS: dict[str, dict[str, Any]] = {
     "none": {},
@@ -139,11 +143,13 @@ def write_session(
     takes: int = 1,
     declare_losses: bool = False,
     string: str = "cello_d",
+    declare_sensor: bool = False,
 ) -> Path:
     """A session of the other generator with ``effect`` hidden in it: 16 gestures (4 forces x 4
     accelerations) or 48 (6 x 8) on ``string`` (:data:`STRINGS`), each recorded ``takes``
     times (the actual force of each take off the manifest's by :data:`TAKE_FORCE_JITTER`);
-    with ``declare_losses`` its ``instrument.toml`` gives the generator's string Q."""
+    with ``declare_losses`` its ``instrument.toml`` gives the generator's string Q, with
+    ``declare_sensor`` its sensor's roll-off."""
     from playmap.sensor import SensorModel
     from playmap.testing import sim_config, write_simulated_session
 
@@ -151,7 +157,7 @@ def write_session(
     truth = sim_config(generator_physics(effect, string))
     sensor = SensorModel(
         sample_rate_hz=44100.0,
-        cutoff_hz=4500.0,
+        cutoff_hz=SENSOR_CUTOFF_HZ,
         snr_db=35.0,
         dc_offset=-0.02,
         hum_rms_ratio=0.02,
@@ -177,13 +183,24 @@ def write_session(
         toml = folder / "instrument.toml"
         q = f"q_first = {GENERATOR['string.q_first']}\nq_ref = {GENERATOR['string.q_ref']}"
         toml.write_text(toml.read_text().replace("[string]", f"[string]\n{q}", 1))
+    if declare_sensor:
+        toml = folder / "instrument.toml"
+        table = f"\n[sensor]\ncutoff_hz = {SENSOR_CUTOFF_HZ}\norder = {SENSOR_ORDER}\n"
+        toml.write_text(toml.read_text() + table)
     return folder
 
 
-def truth_error(folder: Path, effect: str, sample_rate_hz: float, string: str = "cello_d") -> float:
-    """The session error of the generator's own model at ``sample_rate_hz`` (no fitting)."""
+def truth_error(
+    folder: Path,
+    effect: str,
+    sample_rate_hz: float,
+    string: str = "cello_d",
+    declared_sensor: bool = False,
+) -> float:
+    """The session error of the generator's own model at ``sample_rate_hz`` (no fitting),
+    scored as the diagnosis scores (through the sensor where it is declared)."""
     from playmap.diagnose.calibrate import Evaluator, GestureSpec
-    from playmap.diagnose.residual import FeatureConfig, extract_features
+    from playmap.diagnose.residual import FeatureConfig, ResidualConfig, extract_features
     from playmap.io.session import read_session
     from playmap.testing import sim_config
 
@@ -197,7 +214,12 @@ def truth_error(folder: Path, effect: str, sample_rate_hz: float, string: str = 
     truth = sim_config(
         {**generator_physics(effect, string), "simulation.sample_rate_hz": sample_rate_hz}
     )
-    ev = Evaluator(truth, gestures, measured, session.f0_hz)
+    residual = (
+        ResidualConfig(sensor_cutoff_hz=SENSOR_CUTOFF_HZ, sensor_order=SENSOR_ORDER)
+        if declared_sensor
+        else ResidualConfig()
+    )
+    ev = Evaluator(truth, gestures, measured, session.f0_hz, residual=residual)
     return float(ev.losses(("truth",), truth, range(len(gestures))).mean())
 
 
@@ -211,11 +233,14 @@ def diagnose_one(
     takes: int = 1,
     declare_losses: bool = False,
     string: str = "cello_d",
+    declare_sensor: bool = False,
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
     t0 = time.perf_counter()
-    folder = write_session(root / effect, effect, seed, runs, takes, declare_losses, string)
+    folder = write_session(
+        root / effect, effect, seed, runs, takes, declare_losses, string, declare_sensor
+    )
     diagnose(
         folder,
         root / effect / "out" / "report.json",
@@ -225,10 +250,12 @@ def diagnose_one(
     )
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
-    floor = truth_error(folder, effect, data["settings"]["model_sample_rate_hz"], string)
+    rate = data["settings"]["model_sample_rate_hz"]
+    floor = truth_error(folder, effect, rate, string, declare_sensor)
     return {
         "hidden": effect,
         "string": string,
+        "declared_sensor": declare_sensor,
         "model_rate_hz": data["settings"]["model_sample_rate_hz"],
         "runs": runs * takes,
         "takes": takes,
@@ -266,6 +293,11 @@ def main(argv: list[str] | None = None) -> int:
         help="give the generator's string Q in instrument.toml",
     )
     parser.add_argument(
+        "--declare-sensor",
+        action="store_true",
+        help="give the generator's sensor roll-off in instrument.toml",
+    )
+    parser.add_argument(
         "--string",
         choices=tuple(STRINGS),
         default="cello_d",
@@ -295,6 +327,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.takes,
                 args.declare_losses,
                 args.string,
+                args.declare_sensor,
             )
             results.append(res)
             print(json.dumps(res), flush=True)
@@ -312,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
         "runs": args.runs,
         "takes": args.takes,
         "declared_losses": args.declare_losses,
+        "declared_sensor": args.declare_sensor,
         "string": args.string,
     }
     print(json.dumps(summary), flush=True)

@@ -126,6 +126,33 @@ def test_a_known_or_profiled_sensor_rolloff_is_seen_in_the_steady_shape(helmholt
     assert flat_hz == math.inf and flat[0] < 1e-6
 
 
+def test_a_declared_sensor_is_applied_to_the_simulated_signal_before_every_feature():
+    """With the sensor declared, a simulation is seen through it as the recording was: the
+    recording's own model then scores 0 on every component, the first slip's level and drop
+    included, which a roll-off 10 f0 up changes as much as an effect does (a frequency-domain
+    sensor on the steady shapes alone leaves those)."""
+    from playmap.diagnose.calibrate import Evaluator, GestureSpec
+    from playmap.diagnose.residual import COMPONENTS, ResidualConfig, extract_features
+    from playmap.sensor import lowpass
+    from playmap.simulate import simulate
+
+    cfg = _config({**MACHINE_FRICTION})
+    cutoff_hz = 10.0 * F0_HZ
+    specs = [GestureSpec(f, BETA, BOW_SPEED_M_S, 2.0, DURATION_S) for f in (0.45, 1.1)]
+    measured = []
+    for spec in specs:
+        x = simulate(dataclasses.replace(cfg, gesture=spec.gesture())).bridge_force_n
+        recorded = lowpass(x, FS_HZ, cutoff_hz, order=2)
+        measured.append(extract_features(recorded, FS_HZ, F0_HZ, BETA, spec.force_n))
+    runs = range(len(specs))
+    flat = Evaluator(cfg, specs, measured, F0_HZ).components(("m",), cfg, runs)
+    declared = ResidualConfig(sensor_cutoff_hz=cutoff_hz, sensor_order=2)
+    seen = Evaluator(cfg, specs, measured, F0_HZ, residual=declared).components(("m",), cfg, runs)
+    np.testing.assert_allclose(np.nan_to_num(seen), 0.0, atol=1e-6)  # sqrt of rounding
+    first = [COMPONENTS.index(c) for c in ("first_slip_level", "first_slip_drop")]
+    assert np.nanmax(flat[:, first]) > 0.1
+
+
 def _sawtooth() -> np.ndarray:
     """An ideal Helmholtz bridge force of the test string (DURATION_S at FS_HZ)."""
     from playmap.testing import synthetic_helmholtz
@@ -471,6 +498,38 @@ def test_the_base_model_gets_the_friction_any_candidate_found():
     assert [p["mu_s"] for p in kept.fold_params] == pytest.approx([0.97] * 3)
 
 
+def test_the_reported_calibration_is_the_best_base_friction_the_search_found():
+    """A calibration stuck far from the friction that a fold fit found (contact growth pushes
+    its first stage to the mu_s bound) is replaced in the report by that friction, with a
+    stage line saying so; a calibration that is already the best is kept as it is."""
+    from playmap.diagnose.calibrate import Calibration
+    from playmap.diagnose.search import refine_calibration
+
+    ev = _FrictionOnlyEvaluator()
+    stuck = Calibration(
+        config=sim_config({"friction.mu_s": 2.5}),
+        params={"mu_s": 2.5},
+        error_nominal=0.9,
+        error=1.5,
+        evaluations=10,
+        stages=["stage 2: error 1.5000"],
+    )
+    friction = {"mu_d_over_mu_s": 0.4, "v0_m_s": 0.12}
+    base = dataclasses.replace(
+        _result("none", np.full(6, 0.1)),
+        fold_params=[{"mu_s": m, **friction} for m in (1.3, 1.05, 0.6)],
+    )
+    refined = refine_calibration(ev, stuck, base)
+    assert refined.config.friction.mu_s == pytest.approx(1.05)
+    assert refined.config.friction.mu_d == pytest.approx(0.42)
+    assert refined.error == pytest.approx(0.05)
+    assert refined.params["mu_d"] == pytest.approx(0.42)
+    assert refined.error_nominal == 0.9 and refined.stages[0] == stuck.stages[0]
+    assert "fold 2" in refined.stages[-1] and "0.0500" in refined.stages[-1]
+    good = dataclasses.replace(stuck, config=sim_config({"friction.mu_s": 1.01}), error=0.01)
+    assert refine_calibration(ev, good, base) is good
+
+
 def test_a_none_verdict_says_how_many_runs_would_resolve_the_leading_candidate():
     import dataclasses as dc
 
@@ -607,6 +666,11 @@ def test_diagnose_names_the_hidden_effect(diagnoses, effect):
     if expected == "none":
         assert data["error_after"] == data["error_before"]
         assert data["effect_params"] == {}
+        # with nothing hidden, the reported base model is the machine's friction (the
+        # calibration, or a fold fit's friction where that fits all runs better)
+        fitted = data["calibration"]["params"]
+        for name in ("mu_s", "mu_d", "v0_m_s"):
+            assert fitted[name] == pytest.approx(MACHINE_FRICTION[f"friction.{name}"], rel=0.05)
     else:
         assert data["error_after"] < data["error_before"]
         chosen = next(c for c in data["candidates"] if c["effect"] == expected)

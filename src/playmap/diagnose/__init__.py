@@ -37,7 +37,14 @@ from playmap.diagnose.residual import (
     extract_features,
     sensor_shape_distances,
 )
-from playmap.diagnose.search import CANDIDATES, decide, estimate_noise, make_folds, run_search
+from playmap.diagnose.search import (
+    CANDIDATES,
+    decide,
+    estimate_noise,
+    make_folds,
+    refine_calibration,
+    run_search,
+)
 from playmap.errors import InputError
 
 __all__ = ["Report", "diagnose", "improved_sweep_toml"]
@@ -70,16 +77,30 @@ def _client(workers: int | None, n_tasks: int, scheduler: str | None = None) -> 
 
 @contextlib.contextmanager
 def _stage_bar(
-    enabled: bool, label: str, total: int, unit: str, evaluator: Evaluator | None = None
+    enabled: bool,
+    label: str,
+    total: int,
+    unit: str,
+    evaluator: Evaluator | None = None,
+    *,
+    idle_notice: bool = True,
 ) -> Iterator[Any]:
     """A progress bar for one stage; with ``evaluator``, it counts the run simulations.
 
     ``total`` may be an upper bound (optimisers stop early): the bar completes when the stage
-    ends.
+    ends. ``idle_notice``: say that the kernels may be compiling if nothing is done after
+    a while (off for a stage whose items take longer than that when warm).
     """
     from playmap.executor import ProgressBar
+    from playmap.warmup import IDLE_NOTICE
 
-    bar = ProgressBar(total, enabled=enabled, label=f"diagnose {label}", unit=unit)
+    bar = ProgressBar(
+        total,
+        enabled=enabled,
+        label=f"diagnose {label}",
+        unit=unit,
+        idle_notice=IDLE_NOTICE if idle_notice else None,
+    )
     if evaluator is not None:
         evaluator.on_simulated = bar.update
     try:
@@ -261,6 +282,7 @@ def diagnose(
     from playmap.classify.regimes import classify
     from playmap.config import SimConfig, build
     from playmap.io.session import read_session
+    from playmap.sensor import lowpass
 
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -358,7 +380,7 @@ def diagnose(
             "cross-validation over runs"
         )
         fits = (len(CANDIDATES) + 1) * len(rng_folds)  # the base model is refitted too
-        with _stage_bar(show, "search", fits, "fold fits") as bar:
+        with _stage_bar(show, "search", fits, "fold fits", idle_notice=False) as bar:
             results, base_cv = run_search(
                 ev,
                 cal,
@@ -371,6 +393,12 @@ def diagnose(
         t0 = lap("search", t0)
         base_losses = base_cv.run_losses
         decision = decide(results, noise)
+        # the report's "before" model: the calibration, or a fold fit's friction if better
+        refined = refine_calibration(ev, cal, base_cv)
+        cal_key: tuple[str, ...] = ("calibrated",) if refined is cal else ("refined",)
+        if refined is not cal:
+            say("      " + refined.stages[-1])
+        cal = refined
         say(f"[6/7] decision: {decision.best_effect} ({decision.reason})")
 
         # 7. trace and report data
@@ -410,6 +438,8 @@ def diagnose(
                 for label, cfg in (("before", cal.config), ("after", after_config)):
                     try:
                         x, fs = simulate_waveform(cfg, g)
+                        if ev.sensor is not None:  # seen as the recordings were
+                            x = lowpass(x, fs, ev.sensor[0], order=ev.sensor[1])
                         name = classify(
                             x,
                             fs,
@@ -445,14 +475,14 @@ def diagnose(
                     session.f0_hz,
                 )
             )
-        # the sensor the simulated steady shapes were seen through (None: flat)
+        # the sensor the simulated signals were seen through (None: flat)
         sensor_hz: dict[str, float | None] = {
             "before": rcfg.sensor_cutoff_hz,
             "after": rcfg.sensor_cutoff_hz,
         }
         if rcfg.sensor_cutoff_hz is None and rcfg.sensor_cutoffs_harmonics:  # profiled
             for label, key, cfg in (
-                ("before", ("calibrated",), cal.config),
+                ("before", cal_key, cal.config),
                 ("after", ("reported-after",), after_config),
             ):
                 sims = ev.features_of(key, cfg)

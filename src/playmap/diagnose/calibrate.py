@@ -216,14 +216,28 @@ BASE_SPACE = ParamSpace(
 # --------------------------------------------------------------------------------------------
 # Simulating gestures: the task shipped to workers
 # --------------------------------------------------------------------------------------------
+#: A sensor's roll-off: ``(cutoff_hz, order)`` of a Butterworth low-pass.
+SensorRolloff = tuple[float, int]
+
+
 def simulate_features(
-    task: tuple[Any, SimConfig, tuple[tuple[int, GestureSpec], ...], float, FeatureConfig],
+    task: tuple[
+        Any,
+        SimConfig,
+        tuple[tuple[int, GestureSpec], ...],
+        float,
+        FeatureConfig,
+        SensorRolloff | None,
+    ],
 ) -> tuple[Any, list[tuple[int, RunFeatures | None]]]:
     """Simulate gestures with one config and extract their features (a worker task).
 
     Parameters
     ----------
-    task : ``(key, config, ((run_index, gesture), ...), f0_hz, feature_config)``.
+    task : ``(key, config, ((run_index, gesture), ...), f0_hz, feature_config, sensor)``;
+        ``sensor``: a :data:`SensorRolloff` or None. With one, each simulated bridge force
+        passes through that causal low-pass (:func:`playmap.sensor.lowpass`) before its
+        features are taken, as the recording passed through the sensor.
 
     Returns
     -------
@@ -234,13 +248,18 @@ def simulate_features(
     from playmap.simulate import simulate
 
     _memoize_dispersion()
-    key, config, items, f0_hz, fcfg = task
+    key, config, items, f0_hz, fcfg, sensor = task
+    if sensor is not None:
+        from playmap.sensor import lowpass
     out: list[tuple[int, RunFeatures | None]] = []
     for index, spec in items:
         try:
             run = simulate(dataclasses.replace(config, gesture=spec.gesture()), record="bridge")
+            force = run.bridge_force_n
+            if sensor is not None:
+                force = lowpass(force, run.sample_rate_hz, sensor[0], order=sensor[1])
             feats: RunFeatures | None = extract_features(
-                run.bridge_force_n, run.sample_rate_hz, f0_hz, spec.beta, spec.force_n, fcfg
+                force, run.sample_rate_hz, f0_hz, spec.beta, spec.force_n, fcfg
             )
         except PlaymapError:
             feats = None
@@ -282,7 +301,13 @@ class Evaluator:
     gestures : the recorded gestures, in run order.
     measured : the recorded runs' features, in run order.
     f0_hz : nominal fundamental, Hz.
-    features, residual : feature and residual settings.
+    features, residual : feature and residual settings. A known sensor
+        (``residual.sensor_cutoff_hz``, ``sensor_order``) is applied to every simulated
+        bridge force in the time domain, so every feature (the first slip's level and drop
+        as much as the steady shape) sees it as the recording did; the steady shapes are
+        then compared as they are. A profiled sensor (``sensor_cutoffs_harmonics``) stays a
+        frequency-domain choice per model
+        (:func:`~playmap.diagnose.residual.sensor_shape_distances`).
     client : a ``distributed.Client`` or None (serial, in this process).
     """
 
@@ -303,6 +328,13 @@ class Evaluator:
         self.f0_hz = float(f0_hz)
         self.features = features or FeatureConfig()
         self.residual = residual or ResidualConfig()
+        self.sensor: SensorRolloff | None = None
+        #: the residual settings the components are computed with (a known sensor is in the
+        #: simulated signals already)
+        self._compare = self.residual
+        if self.residual.sensor_cutoff_hz is not None:
+            self.sensor = (float(self.residual.sensor_cutoff_hz), int(self.residual.sensor_order))
+            self._compare = dataclasses.replace(self.residual, sensor_cutoff_hz=None)
         self.client = client
         self.weights = weight_vector(self.residual)
         self._cache: dict[tuple[Any, int], RunFeatures | None] = {}
@@ -325,7 +357,7 @@ class Evaluator:
         for key, config in models:
             todo = tuple((i, self.gestures[i]) for i in runs if (key, i) not in self._cache)
             if todo:
-                tasks.append((key, config, todo, self.f0_hz, self.features))
+                tasks.append((key, config, todo, self.f0_hz, self.features, self.sensor))
         if not tasks:
             return
         t0 = time.perf_counter()
@@ -349,7 +381,7 @@ class Evaluator:
         return component_matrix(
             [self.measured[i] for i in runs],
             sims,
-            self.residual,
+            self._compare,
             self.f0_hz,
             self._group_keys(runs),
         )

@@ -415,11 +415,13 @@ class ResidualConfig:
     first_slip_level_scale: float = 0.15
     first_slip_drop_scale: float = 0.2
     pre_helmholtz_scale: float = 12.0
-    #: the sensor's roll-off (see :func:`sensor_shape_distances`): a known Butterworth
-    #: low-pass of ``sensor_order`` at ``sensor_cutoff_hz`` (``instrument.toml``'s
-    #: ``[sensor]``) applied to every simulated steady shape, or, with
-    #: ``sensor_cutoffs_harmonics`` (multiples of f0; off by default), profiled over those
-    #: cutoffs and a flat sensor
+    #: the sensor's roll-off: a known Butterworth low-pass of ``sensor_order`` at
+    #: ``sensor_cutoff_hz`` (``instrument.toml``'s ``[sensor]``), which the diagnosis's
+    #: ``Evaluator`` applies to every simulated bridge force (time domain, causal) and which
+    #: :func:`component_matrix` applies to the simulated steady shapes of unfiltered
+    #: simulations (frequency domain); or, with ``sensor_cutoffs_harmonics`` (multiples of
+    #: f0; off by default), profiled over those cutoffs and a flat sensor
+    #: (:func:`sensor_shape_distances`)
     sensor_cutoff_hz: float | None = None
     sensor_cutoffs_harmonics: tuple[float, ...] = ()
     sensor_order: int = 2

@@ -44,6 +44,7 @@ __all__ = [
     "decide",
     "estimate_noise",
     "make_folds",
+    "refine_calibration",
     "try_candidate",
 ]
 
@@ -751,4 +752,46 @@ def rescore(
         result,
         improvement=float(np.mean(d)),
         improvement_se=_bootstrap_se(d, seed, clusters=clusters),
+    )
+
+
+def refine_calibration(
+    evaluator: Evaluator, calibration: Calibration, base: CandidateResult
+) -> Calibration:
+    """The calibration, or the base friction of one of ``base``'s fold fits (as
+    :func:`transfer_base` chose them) where that fits all runs better.
+
+    The calibration's global search has a small budget, and where an effect delays the first
+    slip (contact growth) its first stage can end on the ``mu_s`` bound, far from the friction
+    that the candidates' fits then find (on the stand-in's contact-growth session: in-sample
+    0.63 against 0.33). The report's "before" model (its figures and regimes, and the
+    improved config of a ``none`` verdict) should be the best base model the diagnosis knows.
+    The fold fits were simulated on every run already (training and held-out), so this costs
+    no simulation; the noise estimate and the decision, made before, are not touched.
+    """
+    runs = tuple(range(evaluator.n_runs))
+    best: tuple[float, int, np.ndarray] | None = None
+    for k, values in enumerate(base.fold_params):
+        u = np.array([p.coord(values[p.name]) for p in _TRANSFER_SPACE.params])
+        config = _TRANSFER_SPACE.config(calibration.config, u)
+        key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+        err = float(np.mean(evaluator.losses(key, config, runs)))
+        if err < calibration.error - 1e-12 and (best is None or err < best[0]):
+            best = (err, k, u)
+    if best is None:
+        return calibration
+    err, k, u = best
+    params = _TRANSFER_SPACE.values(u)
+    params["mu_d"] = params["mu_s"] * params["mu_d_over_mu_s"]
+    stage = (
+        f"after the search: the base friction of fold {k + 1}'s fit fits all runs better "
+        f"(mu_s {params['mu_s']:.3g}, mu_d {params['mu_d']:.3g}, v0 {params['v0_m_s']:.3g} m/s): "
+        f"error {err:.4f}"
+    )
+    return dataclasses.replace(
+        calibration,
+        config=_TRANSFER_SPACE.config(calibration.config, u),
+        params=params,
+        error=err,
+        stages=[*calibration.stages, stage],
     )
