@@ -27,6 +27,7 @@ from playmap.diagnose.calibrate import (
     GestureSpec,
     calibrate_base,
     simulate_waveform,
+    through_sensor,
 )
 from playmap.diagnose.report import METRIC, Report, RunRecord, Trace, write_report
 from playmap.diagnose.residual import (
@@ -282,7 +283,6 @@ def diagnose(
     from playmap.classify.regimes import classify
     from playmap.config import SimConfig, build
     from playmap.io.session import read_session
-    from playmap.sensor import lowpass
 
     t_start = time.perf_counter()
     timings: dict[str, float] = {}
@@ -438,8 +438,7 @@ def diagnose(
                 for label, cfg in (("before", cal.config), ("after", after_config)):
                     try:
                         x, fs = simulate_waveform(cfg, g)
-                        if ev.sensor is not None:  # seen as the recordings were
-                            x = lowpass(x, fs, ev.sensor[0], order=ev.sensor[1])
+                        x = through_sensor(x, fs, ev.sensor)  # as the recordings were
                         name = classify(
                             x,
                             fs,

@@ -53,6 +53,7 @@ __all__ = [
     "ParamSpace",
     "calibrate_base",
     "simulate_features",
+    "through_sensor",
 ]
 
 
@@ -220,6 +221,18 @@ BASE_SPACE = ParamSpace(
 SensorRolloff = tuple[float, int]
 
 
+def through_sensor(
+    force_n: np.ndarray, sample_rate_hz: float, sensor: SensorRolloff | None
+) -> np.ndarray:
+    """A simulated bridge force (N) as the declared ``sensor`` records it: the causal
+    Butterworth low-pass of :func:`playmap.sensor.lowpass`; unchanged for None."""
+    if sensor is None:
+        return force_n
+    from playmap.sensor import lowpass
+
+    return lowpass(force_n, sample_rate_hz, sensor[0], order=sensor[1])
+
+
 def simulate_features(
     task: tuple[
         Any,
@@ -236,8 +249,8 @@ def simulate_features(
     ----------
     task : ``(key, config, ((run_index, gesture), ...), f0_hz, feature_config, sensor)``;
         ``sensor``: a :data:`SensorRolloff` or None. With one, each simulated bridge force
-        passes through that causal low-pass (:func:`playmap.sensor.lowpass`) before its
-        features are taken, as the recording passed through the sensor.
+        passes through that causal low-pass (:func:`through_sensor`) before its features
+        are taken, as the recording passed through the sensor.
 
     Returns
     -------
@@ -249,15 +262,11 @@ def simulate_features(
 
     _memoize_dispersion()
     key, config, items, f0_hz, fcfg, sensor = task
-    if sensor is not None:
-        from playmap.sensor import lowpass
     out: list[tuple[int, RunFeatures | None]] = []
     for index, spec in items:
         try:
             run = simulate(dataclasses.replace(config, gesture=spec.gesture()), record="bridge")
-            force = run.bridge_force_n
-            if sensor is not None:
-                force = lowpass(force, run.sample_rate_hz, sensor[0], order=sensor[1])
+            force = through_sensor(run.bridge_force_n, run.sample_rate_hz, sensor)
             feats: RunFeatures | None = extract_features(
                 force, run.sample_rate_hz, f0_hz, spec.beta, spec.force_n, fcfg
             )
