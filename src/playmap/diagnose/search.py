@@ -678,6 +678,15 @@ _TRANSFER_SPACE = ParamSpace(
 )
 
 
+def _as_base_model(
+    evaluator: Evaluator, calibration: Calibration, values: dict[str, float]
+) -> tuple[np.ndarray, SimConfig, Any]:
+    """Any fit's friction ``values`` as a base model: its vector, config and cache key."""
+    u = np.array([p.coord(values[p.name]) for p in _TRANSFER_SPACE.params])
+    config = _TRANSFER_SPACE.config(calibration.config, u)
+    return u, config, evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+
+
 def transfer_base(
     evaluator: Evaluator,
     calibration: Calibration,
@@ -714,9 +723,7 @@ def transfer_base(
         ]
         best: tuple[float, np.ndarray, SimConfig, Any] | None = None
         for values in options:
-            u = np.array([p.coord(values[p.name]) for p in _TRANSFER_SPACE.params])
-            config = _TRANSFER_SPACE.config(calibration.config, u)
-            key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+            u, config, key = _as_base_model(evaluator, calibration, values)
             err = float(np.mean(evaluator.losses(key, config, train)))
             if best is None or err < best[0] - 1e-12:
                 best = (err, u, config, key)
@@ -764,23 +771,21 @@ def refine_calibration(
     The calibration's global search has a small budget, and where an effect delays the first
     slip (contact growth) its first stage can end on the ``mu_s`` bound, far from the friction
     that the candidates' fits then find (on the stand-in's contact-growth session: in-sample
-    0.63 against 0.33). The report's "before" model (its figures and regimes, and the
+    0.63 against 0.31). The report's "before" model (its figures and regimes, and the
     improved config of a ``none`` verdict) should be the best base model the diagnosis knows.
     The fold fits were simulated on every run already (training and held-out), so this costs
     no simulation; the noise estimate and the decision, made before, are not touched.
     """
     runs = tuple(range(evaluator.n_runs))
-    best: tuple[float, int, np.ndarray] | None = None
+    best: tuple[float, int, np.ndarray, SimConfig] | None = None
     for k, values in enumerate(base.fold_params):
-        u = np.array([p.coord(values[p.name]) for p in _TRANSFER_SPACE.params])
-        config = _TRANSFER_SPACE.config(calibration.config, u)
-        key = evaluator.key_for(_TRANSFER_SPACE, calibration.config, u)
+        u, config, key = _as_base_model(evaluator, calibration, values)
         err = float(np.mean(evaluator.losses(key, config, runs)))
         if err < calibration.error - 1e-12 and (best is None or err < best[0]):
-            best = (err, k, u)
+            best = (err, k, u, config)
     if best is None:
         return calibration
-    err, k, u = best
+    err, k, u, config = best
     params = _TRANSFER_SPACE.values(u)
     params["mu_d"] = params["mu_s"] * params["mu_d_over_mu_s"]
     stage = (
@@ -790,7 +795,7 @@ def refine_calibration(
     )
     return dataclasses.replace(
         calibration,
-        config=_TRANSFER_SPACE.config(calibration.config, u),
+        config=config,
         params=params,
         error=err,
         stages=[*calibration.stages, stage],
