@@ -19,10 +19,11 @@ from typing import Any
 #: ``idle_notice``): warm, a task of a sweep takes about 1.5 s and a diagnosis's first
 #: simulations well under a second, so 20 s without any result is almost always the first run
 #: on a machine compiling the kernels (1-3 minutes on 2 cores, once: numba caches them).
+IDLE_NOTICE_S = 20.0
 IDLE_NOTICE: tuple[float, str] = (
-    20.0,
-    "playmap: nothing has finished after 20 s. The first run on a machine compiles the "
-    "kernels (1-3 minutes, once; later runs load them from numba's cache).",
+    IDLE_NOTICE_S,
+    f"playmap: nothing has finished after {IDLE_NOTICE_S:g} s. The first run on a machine "
+    "compiles the kernels (1-3 minutes, once; later runs load them from numba's cache).",
 )
 
 

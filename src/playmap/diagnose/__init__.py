@@ -395,10 +395,10 @@ def diagnose(
         decision = decide(results, noise)
         # the report's "before" model: the calibration, or a fold fit's friction if better
         refined = refine_calibration(ev, cal, base_cv)
-        cal_key: tuple[str, ...] = ("calibrated",) if refined is cal else ("refined",)
+        cal_key: tuple[str, ...] = ("calibrated",)
         if refined is not cal:
-            say("      " + refined.stages[-1])
-        cal = refined
+            cal, cal_key = refined, ("refined",)
+            say("      " + cal.stages[-1])
         say(f"[6/7] decision: {decision.best_effect} ({decision.reason})")
 
         # 7. trace and report data
