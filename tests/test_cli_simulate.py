@@ -64,3 +64,26 @@ def test_unknown_output_suffix_is_refused(tmp_path):
     result = runner.invoke(app, ["simulate", "--out", str(tmp_path / "run.mp3")])
     assert result.exit_code == 2
     assert "--out" in result.output
+
+
+def test_a_slow_first_run_says_it_is_compiling(tmp_path, monkeypatch):
+    import time
+
+    import playmap.cli.simulate as command
+    import playmap.simulate
+    import playmap.warmup
+
+    real = playmap.simulate.simulate
+
+    def slow(*args, **kwargs):  # stands in for numba compiling the kernels
+        time.sleep(0.5)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(playmap.simulate, "simulate", slow)
+    monkeypatch.setattr(command, "progress_enabled", lambda quiet: True)  # as on a terminal
+    monkeypatch.setattr(playmap.warmup, "IDLE_NOTICE", (0.05, "compiling the kernels"))
+    result = _sim("--out", str(tmp_path / "run.zarr"), "--force-n", "1.2")
+    assert result.exit_code == 0, result.output
+    assert result.output.count("compiling the kernels") == 1
+    assert "1/1 runs" in result.output
+    assert "regime: helmholtz" in result.output.splitlines()[-1]

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import typer
 
-from playmap.cli._common import handle_errors
+from playmap.cli._common import handle_errors, progress_enabled
 
 
 def register(app: typer.Typer) -> None:
@@ -29,8 +29,10 @@ def simulate_command(
     """Simulate one bowing gesture, write its waveforms, print its classification."""
     from playmap.classify.regimes import classify_run
     from playmap.config import load_config
+    from playmap.executor import ProgressBar
     from playmap.io.export import check_output_path, write_run
     from playmap.simulate import simulate
+    from playmap.warmup import IDLE_NOTICE
 
     overrides = list(set_)
     for key, value in (
@@ -43,8 +45,14 @@ def simulate_command(
             overrides.append(f"{key}={value!r}")
     cfg = load_config(config, overrides)
     check_output_path(out)
+    # a bar of one run: the first run on a machine compiles the kernels for a minute or more,
+    # which the bar's notice says rather than leaving the terminal silent
+    bar = ProgressBar(
+        1, enabled=progress_enabled(False), label="simulate", unit="runs", idle_notice=IDLE_NOTICE
+    )
     run = simulate(cfg)
     result = classify_run(run)
+    bar.finish()
     info = result.as_dict()
     write_run(run, out, info)
     pre = result.pre_helmholtz_periods
