@@ -36,6 +36,7 @@ could reach on that session.
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
         [--seed 1] [--workers 2] [--runs 16|48] [--takes 1] [--model-rate-hz 88200]
         [--declare-losses] [--declare-sensor] [--string cello_d|violin_a] [--keep DIR]
+        [--budget 1]
 """
 
 from __future__ import annotations
@@ -234,6 +235,7 @@ def diagnose_one(
     declare_losses: bool = False,
     string: str = "cello_d",
     declare_sensor: bool = False,
+    budget: float = 1.0,
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
@@ -247,6 +249,7 @@ def diagnose_one(
         workers=workers,
         progress=False,
         sample_rate_hz=model_rate_hz,
+        budget=budget,
     )
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
@@ -257,6 +260,7 @@ def diagnose_one(
         "string": string,
         "declared_sensor": declare_sensor,
         "model_rate_hz": data["settings"]["model_sample_rate_hz"],
+        "budget": budget,
         "runs": runs * takes,
         "takes": takes,
         "named": data["best_effect"],
@@ -304,6 +308,9 @@ def main(argv: list[str] | None = None) -> int:
         help="the instrument's string (violin_a: physics at 264.6 kHz, beta 0.1, 0.2 m/s)",
     )
     parser.add_argument("--keep", type=Path, default=None, help="keep the sessions here")
+    parser.add_argument(
+        "--budget", type=float, default=1.0, help="the diagnosis's optimiser budget (1 = default)"
+    )
     args = parser.parse_args(argv)
     effects = [e for e in args.effects.split(",") if e]
     unknown = sorted(set(effects) - set(EFFECTS))
@@ -328,6 +335,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.declare_losses,
                 args.string,
                 args.declare_sensor,
+                args.budget,
             )
             results.append(res)
             print(json.dumps(res), flush=True)
