@@ -13,6 +13,7 @@ RMS. Forces are in newtons before ``gain`` is applied.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from fractions import Fraction
@@ -78,8 +79,15 @@ def lowpass(
     nyquist_hz = 0.5 * sample_rate_hz
     if cutoff_hz >= 0.999 * nyquist_hz:
         return x.copy()
-    sos = sps.butter(order, cutoff_hz, btype="low", fs=sample_rate_hz, output="sos")
-    return sps.sosfilt(sos, x)
+    sos = _butterworth_sos(int(order), float(cutoff_hz), float(sample_rate_hz))
+    return sps.sosfilt(sos.copy(), x)  # a copy: the cached design stays as designed
+
+
+@functools.lru_cache(maxsize=64)
+def _butterworth_sos(order: int, cutoff_hz: float, sample_rate_hz: float) -> np.ndarray:
+    # designing the filter takes about 1 ms, several times the filtering of a 0.3 s run;
+    # a diagnosis filters thousands of simulated runs through one declared sensor
+    return sps.butter(order, cutoff_hz, btype="low", fs=sample_rate_hz, output="sos")
 
 
 def add_hum(

@@ -193,6 +193,9 @@ def lowpass_resample(
     target = min(sample_rate_hz, 8.0 * cutoff_hz)
     m = int(round(n_fft * target / sample_rate_hz))
     m += m % 2
+    # an inverse FFT of a length with a large prime factor costs several times a smooth one's
+    while m < n_fft and (m % 2 or sfft.next_fast_len(m, real=True) != m):
+        m = sfft.next_fast_len(m + m % 2, real=True)
     if m >= n_fft:
         m = n_fft
     freqs = np.arange(m // 2 + 1) * sample_rate_hz / n_fft
@@ -214,18 +217,20 @@ def _steady_period(
         length = x.size - hi - 2
     if length < 8:
         return period, math.nan
-    a = x[x.size - length :]
+    n = x.size
+    a = x[n - length :]
     a = a - a.mean()
-    # plain ufunc sums, not BLAS dot: a threaded BLAS wakes its threads for vectors this long,
-    # which costs milliseconds on a busy machine
-    na = float(np.sum(a * a))
-    lags = np.arange(lo, hi + 1)
-    corr = np.empty(lags.size)
-    for i, lag in enumerate(lags):
-        b = x[x.size - length - lag : x.size - lag]
-        b = b - b.mean()
-        den = math.sqrt(na * float(np.sum(b * b)))
-        corr[i] = float(np.sum(a * b)) / den if den > 0 else 0.0
+    # every lag at once: row i of ``b`` is the window ``lags[i]`` samples earlier (a view).
+    # einsum, not BLAS: a threaded BLAS wakes its threads for products this size, which
+    # costs milliseconds on a busy machine
+    lags = np.arange(hi, lo - 1, -1)
+    b = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)
+    mean_b = b.mean(axis=1)
+    ab = np.einsum("ij,j->i", b, a)  # a has zero mean: the mean of b drops out
+    bb = np.einsum("ij,ij->i", b, b) - length * mean_b * mean_b
+    den = np.sqrt(float(np.einsum("i,i->", a, a)) * np.maximum(bb, 0.0))
+    corr = np.divide(ab, den, out=np.zeros(lags.size), where=den > 0)
+    lags, corr = lags[::-1], corr[::-1]
     k = int(np.argmax(corr))
     best = float(lags[k])
     if 0 < k < lags.size - 1:
