@@ -50,9 +50,12 @@ def simulate_command(
     bar = ProgressBar(
         1, enabled=progress_enabled(False), label="simulate", unit="runs", idle_notice=IDLE_NOTICE
     )
-    run = simulate(cfg)
-    result = classify_run(run)
-    bar.finish()
+    try:
+        run = simulate(cfg)
+        result = classify_run(run)
+        bar.update(1)
+    finally:
+        bar.close()  # a run refused or failed leaves no notice pending
     info = result.as_dict()
     write_run(run, out, info)
     pre = result.pre_helmholtz_periods

@@ -223,14 +223,13 @@ def _steady_period(
     # every lag at once: row i of ``b`` is the window ``lags[i]`` samples earlier (a view).
     # einsum, not BLAS: a threaded BLAS wakes its threads for products this size, which
     # costs milliseconds on a busy machine
-    lags = np.arange(hi, lo - 1, -1)
-    b = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)
+    lags = np.arange(lo, hi + 1)
+    b = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)[::-1]
     mean_b = b.mean(axis=1)
     ab = np.einsum("ij,j->i", b, a)  # a has zero mean: the mean of b drops out
     bb = np.einsum("ij,ij->i", b, b) - length * mean_b * mean_b
     den = np.sqrt(float(np.einsum("i,i->", a, a)) * np.maximum(bb, 0.0))
     corr = np.divide(ab, den, out=np.zeros(lags.size), where=den > 0)
-    lags, corr = lags[::-1], corr[::-1]
     k = int(np.argmax(corr))
     best = float(lags[k])
     if 0 < k < lags.size - 1:
