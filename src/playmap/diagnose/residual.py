@@ -193,9 +193,6 @@ def lowpass_resample(
     target = min(sample_rate_hz, 8.0 * cutoff_hz)
     m = int(round(n_fft * target / sample_rate_hz))
     m += m % 2
-    # an inverse FFT of a length with a large prime factor costs several times a smooth one's
-    while m < n_fft and (m % 2 or sfft.next_fast_len(m, real=True) != m):
-        m = sfft.next_fast_len(m + m % 2, real=True)
     if m >= n_fft:
         m = n_fft
     freqs = np.arange(m // 2 + 1) * sample_rate_hz / n_fft
@@ -220,15 +217,15 @@ def _steady_period(
     n = x.size
     a = x[n - length :]
     a = a - a.mean()
-    # every lag at once: row i of ``b`` is the window ``lags[i]`` samples earlier (a view).
-    # einsum, not BLAS: a threaded BLAS wakes its threads for products this size, which
-    # costs milliseconds on a busy machine
+    # every lag at once: row i of ``b`` is the window ``lags[i]`` samples earlier, centred.
+    # Plain ufunc sums, not BLAS: a threaded BLAS wakes its threads for products this size,
+    # which costs milliseconds on a busy machine; the row sums add up as the 1-D sums of one
+    # lag at a time did, to the last bit
     lags = np.arange(lo, hi + 1)
-    b = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)[::-1]
-    mean_b = b.mean(axis=1)
-    ab = np.einsum("ij,j->i", b, a)  # a has zero mean: the mean of b drops out
-    bb = np.einsum("ij,ij->i", b, b) - length * mean_b * mean_b
-    den = np.sqrt(float(np.einsum("i,i->", a, a)) * np.maximum(bb, 0.0))
+    windows = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)
+    b = windows[::-1] - windows[::-1].mean(axis=1, keepdims=True)
+    ab = np.sum(b * a, axis=1)
+    den = np.sqrt(float(np.sum(a * a)) * np.sum(b * b, axis=1))
     corr = np.divide(ab, den, out=np.zeros(lags.size), where=den > 0)
     k = int(np.argmax(corr))
     best = float(lags[k])
