@@ -49,3 +49,49 @@ def test_unrealisable_loss_names_the_key():
     # a one-pole low-pass cannot lose 3 nepers more at 20 kHz than at 19 kHz
     with pytest.raises(InputError, match=r"string\.q_ref"):
         design_loss_filter(0.01, 3.0, 19000.0, 20000.0, 44100.0, "string.q_ref")
+
+
+def _partials(inharmonicity: float, period: float, f0_hz: float, fs_hz: float):
+    """Angular frequencies (rad/sample) of a stiff string's partials below 0.4 fs (up to 20)
+    and the loop delays (samples) they need."""
+    n = np.arange(1, 21, dtype=float)
+    fn = n * f0_hz * np.sqrt(1.0 + inharmonicity * n**2)
+    n, fn = n[fn < 0.4 * fs_hz], fn[fn < 0.4 * fs_hz]
+    return 2.0 * math.pi * fn / fs_hz, period / np.sqrt(1.0 + inharmonicity * n**2)
+
+
+def _brute_force_fit(omega: np.ndarray, target: np.ndarray, period: float, sections: int):
+    """Least squares over a fine grid of the coefficient (the delay constant at its best for
+    each): the smallest sum of squares, its worst relative delay error and its coefficient."""
+    from playmap.physics.string import allpass_phase_delays
+
+    a = np.linspace(-0.95, 0.0, 40001)
+    e = period - target + sections * allpass_phase_delays(a, omega)
+    e = e - e.mean(axis=1, keepdims=True)
+    ss = np.sum(e**2, axis=1)
+    i = int(np.argmin(ss))
+    return float(ss[i]), float(np.max(np.abs(e[i]) / target)), float(a[i])
+
+
+@pytest.mark.parametrize(
+    ("inharmonicity", "f0_hz", "fs_hz"),
+    [(6e-5, 146.8, 44100.0), (1e-5, 440.0, 88200.0), (3e-4, 146.8, 88200.0)],
+)
+def test_dispersion_design_is_the_least_squares_fit_with_fewest_sections(
+    inharmonicity, f0_hz, fs_hz
+):
+    from playmap.physics.string import DISPERSION_TOLERANCE, allpass_phase_delay, design_dispersion
+
+    period = fs_hz / f0_hz
+    omega, target = _partials(inharmonicity, period, f0_hz, fs_hz)
+    d = design_dispersion(inharmonicity, period, f0_hz, fs_hz)
+    ss, _, a = _brute_force_fit(omega, target, period, d.sections)
+    e = period - d.delay_correction + d.sections * allpass_phase_delay(d.a, omega) - target
+    assert np.sum(e**2) <= ss * (1 + 1e-6)  # no worse than the brute-force optimum
+    assert d.a == pytest.approx(a, abs=1e-4)
+    if d.sections < 32:
+        assert np.max(np.abs(e) / target) < DISPERSION_TOLERANCE
+    if d.sections > 1:  # one section fewer cannot reach the tolerance
+        fewer = _brute_force_fit(omega, target, period, d.sections - 1)[1]
+        assert fewer > DISPERSION_TOLERANCE
+    assert design_dispersion(0.0, period, f0_hz, fs_hz).sections == 0

@@ -222,8 +222,8 @@ def _steady_period(
     # which costs milliseconds on a busy machine; the row sums add up as the 1-D sums of one
     # lag at a time did, to the last bit
     lags = np.arange(lo, hi + 1)
-    windows = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)
-    b = windows[::-1] - windows[::-1].mean(axis=1, keepdims=True)
+    windows = np.lib.stride_tricks.sliding_window_view(x[n - length - hi : n - lo], length)[::-1]
+    b = windows - windows.mean(axis=1, keepdims=True)
     ab = np.sum(b * a, axis=1)
     den = np.sqrt(float(np.sum(a * a)) * np.sum(b * b, axis=1))
     corr = np.divide(ab, den, out=np.zeros(lags.size), where=den > 0)

@@ -105,9 +105,15 @@ def lagrange3(delay: float) -> tuple[int, np.ndarray]:
 
 def allpass_phase_delay(a: float, omega: np.ndarray) -> np.ndarray:
     """Phase delay (samples) of the first-order allpass ``(a + z^-1)/(1 + a z^-1)``."""
-    z1 = np.exp(-1j * omega)
-    h = (a + z1) / (1.0 + a * z1)
-    return np.asarray(-np.unwrap(np.angle(h)) / omega)
+    return allpass_phase_delays(np.array([a]), omega)[0]
+
+
+def allpass_phase_delays(a: np.ndarray, omega: np.ndarray) -> np.ndarray:
+    """Phase delays (samples), one row per coefficient in ``a``, at each ``omega`` (rad/sample)."""
+    z1 = np.exp(-1j * np.asarray(omega))[None, :]
+    a_col = np.asarray(a, dtype=float)[:, None]
+    h = (a_col + z1) / (1.0 + a_col * z1)
+    return np.asarray(-np.unwrap(np.angle(h), axis=-1) / np.asarray(omega)[None, :])
 
 
 class Dispersion(NamedTuple):
@@ -137,6 +143,11 @@ def onepole_phase_delays(a: float, omega: np.ndarray) -> np.ndarray:
 #: B' (3e-4 and up) takes the 32-section maximum and stays within about 0.1 %.
 DISPERSION_TOLERANCE = 5e-4
 
+#: Range of the sections' coefficient (a stable allpass whose delay falls with frequency) and
+#: of the delay taken off the loop, samples.
+_ALLPASS_A_MIN = -0.95
+_MAX_CORRECTION_SAMPLES = 1e4
+
 
 def design_dispersion(
     inharmonicity: float,
@@ -159,7 +170,7 @@ def design_dispersion(
     """
     if inharmonicity <= 0.0:
         return Dispersion(0, 0.0, 0.0)
-    from scipy.optimize import least_squares  # only stiff strings need it
+    from scipy.optimize import minimize_scalar  # only stiff strings need it
 
     n = np.arange(1, n_partials + 1, dtype=float)
     fn = n * f0_hz * np.sqrt(1.0 + inharmonicity * n**2)
@@ -168,18 +179,32 @@ def design_dispersion(
     omega = 2.0 * math.pi * fn / fs_hz
     target = period_samples / np.sqrt(1.0 + inharmonicity * n**2)
     excess = np.zeros_like(omega) if excess_delay is None else excess_delay(omega)
+    # The delay error is fixed + sections * allpass(a) - correction. For a given a the best
+    # correction is the mean of the rest (linear least squares), so only a is searched: on a
+    # grid over its range, then by Brent's method between the grid's neighbours of the best.
+    fixed = period_samples + excess - target
+    grid = np.linspace(_ALLPASS_A_MIN, 0.0, 96)
+    grid_delays = allpass_phase_delays(grid, omega)
+
+    def misfit(a: float, sections: int) -> np.ndarray:
+        e = fixed + sections * allpass_phase_delay(a, omega)
+        return np.asarray(e - e.mean())
+
     best: tuple[float, Dispersion] | None = None
     for sections in range(1, 33):
-
-        def resid(x: np.ndarray, sections: int = sections) -> np.ndarray:
-            a = x[0]
-            return np.asarray(
-                period_samples - x[1] + sections * allpass_phase_delay(a, omega) + excess - target
-            )
-
-        sol = least_squares(resid, x0=[-0.3, sections * 1.0], bounds=([-0.95, 0.0], [0.0, 1e4]))
-        err = float(np.max(np.abs(sol.fun) / target))
-        cand = Dispersion(sections, float(sol.x[0]), float(sol.x[1]))
+        e = fixed[None, :] + sections * grid_delays
+        i = int(np.argmin(np.sum((e - e.mean(axis=1, keepdims=True)) ** 2, axis=1)))
+        sol = minimize_scalar(
+            lambda a, s=sections: float(np.sum(misfit(a, s) ** 2)),
+            bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
+            method="bounded",
+            options={"xatol": 1e-12},
+        )
+        a = float(sol.x)
+        e_a = fixed + sections * allpass_phase_delay(a, omega)
+        correction = min(max(float(e_a.mean()), 0.0), _MAX_CORRECTION_SAMPLES)
+        err = float(np.max(np.abs(e_a - correction) / target))
+        cand = Dispersion(sections, a, correction)
         if best is None or err < best[0] - 1e-9:
             best = (err, cand)
         if err < tolerance:
