@@ -17,16 +17,21 @@ the kernel's online slip tracker (``kernels.msw._es_slip``) is replayed in Pytho
 rule gives a stop sample, and the full run's bridge force cut there is classified, which is
 what the kernel would have produced (a simulation is deterministic). The first line of the
 exploration is the kernel's own rule replayed, a check of the replay against the kernel.
-Rules: ``hold=N`` Helmholtz held for N periods (kernel: 30); ``silence=N`` no slip for N
+Rules: ``hold=N`` Helmholtz held for N periods, the last N of them after the gesture settled
+(kernel: ``simulation.early_stop_periods``, 30); ``silence=N`` no slip for N
 periods after the gesture settled (kernel: 150); ``pattern=N`` any periodic pattern of m >= 2
 slips per period held for N periods after the gesture settled (the kernel has none);
 ``aperiodic=N`` slips in the last N periods after the gesture settled, at least one per two
-periods, with no pattern run longer than 8 slips (the kernel has none).
+periods, with no pattern run longer than 8 slips (the kernel has none); ``after=N`` with
+``hold``: N periods after the gesture settled instead of ``hold`` (``after=0``: the kernel's
+rule until December 20, ``hold`` periods from the start whether or not the bow still
+accelerates).
 
 ``--rules "hold=45,silence=250;hold=60"`` replays those rules (``;`` between rules, ``,``
 between the settings of one) instead of the built-in list.
 
-    python benchmarks/early_stop.py [schelleng|guettler] [--num 20] [--explore] [--rules ...]
+    python benchmarks/early_stop.py [schelleng|guettler] [--num 20] [--periods 30] [--explore]
+        [--rules ...]
 """
 
 from __future__ import annotations
@@ -95,16 +100,23 @@ def stop_sample(
     silence: int = 150,
     pattern: int | None = None,
     aperiodic: int | None = None,
+    after: int | None = None,
 ) -> int:
     """Where a rule would stop a run (``n_total``: it runs to the end); see the module doc."""
     min_silence = settle + silence * period
+    after = hold if after is None else after
+    min_helmholtz = hold * period if after == 0 else max(hold * period, settle + after * period)
     last = 0.0
     for j, (t, m, run) in enumerate(slips):
         quiet_from = max(min_silence, last + silence * period)
         if quiet_from < t:
             return int(math.ceil(quiet_from))
-        if m == 1 and run >= hold and t >= hold * period:
-            return t + 1
+        if m == 1 and run >= hold:
+            # the kernel keeps the slip state between slips and stops at the first sample
+            # past both the hold and its earliest time
+            stop = max(t, math.ceil(min_helmholtz)) + 1
+            if stop <= (slips[j + 1][0] if j + 1 < len(slips) else n_total):
+                return stop
         if pattern is not None and m >= 2 and run >= pattern * m and t >= settle:
             return t + 1
         if aperiodic is not None and t >= settle + aperiodic * period:
@@ -128,6 +140,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--num", type=int, default=None, help="points per axis")
     parser.add_argument("--explore", action="store_true", help="also replay other rules")
     parser.add_argument("--rules", default=None, help='e.g. "hold=45,silence=250;hold=60"')
+    parser.add_argument(
+        "--periods", type=int, default=None, help="the kernel's simulation.early_stop_periods"
+    )
     args = parser.parse_args(argv)
     path = CONFIGS[args.config]
     text = path.read_text()
@@ -136,10 +151,14 @@ def main(argv: list[str] | None = None) -> int:
         for a in ("force", "beta", "accel")
         if args.num and f"[grid.{a}]" in text
     ]
+    if args.periods is not None:
+        sets.append(f"simulation.early_stop_periods={args.periods}")
     grid = SweepGrid.from_sweep_config(load_sweep_config(path, sets))
     rules: dict[str, dict[str, Any] | None] = {"kernel": None}
     if args.explore:
         rules.update(RULES)
+        if args.periods is not None:
+            rules["kernel (replayed)"] = {"hold": args.periods}
     for text_rule in filter(None, (args.rules or "").split(";")):
         settings = dict(item.split("=") for item in text_rule.split(","))
         rules[text_rule] = {k.strip(): int(v) for k, v in settings.items()}

@@ -88,6 +88,9 @@ def test_set_dotted_axis_name() -> None:
         ("grid.force.num=0", "grid.force.num"),
         ("grid.force.spacing='cubic'", "grid.force.spacing"),
         ("grid.colour.values=[1.0]", "grid.colour"),
+        ("simulation.early_stop_periods=5", "simulation.early_stop_periods"),
+        ("simulation.early_stop_periods=15.5", "simulation.early_stop_periods"),
+        ("simulation.early_stop_periods=true", "simulation.early_stop_periods"),
     ],
 )
 def test_errors_name_the_dotted_key(sweep_file: Path, override: str, key: str) -> None:

@@ -44,33 +44,40 @@ def _cells(name: str, num: int):
         yield values, cfg
 
 
+#: ``simulation.early_stop_periods`` checked: the default, and the shortest hold that saves the
+#: performance issue's 1.5x (Schelleng) and 2x (Guettler) on the shipped maps in full.
+HOLDS = (30, 15)
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["schelleng-cello-d.toml", "guettler-cello-d.toml"])
 def test_early_stop_changes_no_settled_cell(name):
-    settled = changed = 0
+    settled = 0
     cells = 0
-    samples_full = samples_early = 0
+    changed = dict.fromkeys(HOLDS, 0)
+    samples_full = 0
+    samples_early = dict.fromkeys(HOLDS, 0)
     for values, cfg in _cells(name, 7):
         cells += 1
         full_cfg = cfg.replace_path("simulation.early_stop", False)
         full = _label(full_cfg)
         longer = _label(full_cfg.replace_path("gesture.duration_s", 1.5 * cfg.gesture.duration_s))
-        early_run = simulate(cfg.replace_path("simulation.early_stop", True))
-        samples_early += early_run.n_samples
         samples_full += round(cfg.gesture.duration_s * cfg.simulation.sample_rate_hz)
-        if full != longer:
-            continue
-        settled += 1
-        c = classify_run(early_run)
-        pre = c.pre_helmholtz_periods
-        early = (c.regime, None if math.isnan(pre) else round(pre, 9))
-        if early != full:
-            changed += 1
-            print("changed", values, full, early)
-    print(
-        f"{name}: {settled}/{cells} settled, {changed} changed, "
-        f"samples saved x{samples_full / samples_early:.2f}"
-    )
+        is_settled = full == longer
+        settled += is_settled
+        for hold in HOLDS:
+            early_cfg = cfg.replace_path("simulation.early_stop", True)
+            early_run = simulate(early_cfg.replace_path("simulation.early_stop_periods", hold))
+            samples_early[hold] += early_run.n_samples
+            c = classify_run(early_run)
+            pre = c.pre_helmholtz_periods
+            early = (c.regime, None if math.isnan(pre) else round(pre, 9))
+            if is_settled and early != full:
+                changed[hold] += 1
+                print("changed", hold, values, full, early)
+    saved = {hold: samples_full / samples_early[hold] for hold in HOLDS}
+    print(f"{name}: {settled}/{cells} settled, changed {changed}, samples saved {saved}")
     assert settled >= 0.7 * cells
-    assert changed == 0
-    assert samples_full / samples_early > 1.2
+    assert changed == dict.fromkeys(HOLDS, 0)
+    assert saved[30] > 1.2
+    assert saved[15] > saved[30]  # a shorter hold stops more runs sooner

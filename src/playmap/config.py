@@ -438,15 +438,25 @@ class GestureConfig:
 
 @dataclass(frozen=True, kw_only=True)
 class SimulationConfig:
-    """Numerical settings. ``early_stop`` ends a run once its classification is settled."""
+    """Numerical settings. ``early_stop`` ends a run once its classification is settled:
+    Helmholtz motion held for ``early_stop_periods`` periods, the last of them with the
+    gesture settled (docs/design/kernel.md, "Early stopping": 30 keeps the most labels, 15
+    saves the issue's 1.5x / 2x on the shipped maps and changes a few more boundary cells)."""
 
     SECTION: ClassVar[str] = "simulation"
     sample_rate_hz: float = 88200.0
     early_stop: bool = True
+    early_stop_periods: int = 30
 
     def __post_init__(self) -> None:
         _positive("simulation", sample_rate_hz=self.sample_rate_hz)
         _require(self.sample_rate_hz <= 2e6, "simulation.sample_rate_hz", "must be at most 2 MHz")
+        n = self.early_stop_periods
+        _require(
+            isinstance(n, int) and not isinstance(n, bool) and 10 <= n <= 10_000,
+            "simulation.early_stop_periods",
+            "must be an integer from 10 (the classifier's steady window) to 10000",
+        )
 
 
 # ---- effects (issue: physical effects beyond the base model) --------------------------------

@@ -28,10 +28,6 @@ from playmap.physics.string import (
     onepole_phase_delays,
 )
 
-#: Early stop: periods an unchanged periodic slip pattern must hold before a run ends (twice
-#: the classifier's steady window of 10 periods, so the steady label and the start of the final
-#: Helmholtz run are both inside what was simulated).
-STOP_PERIODS = 30
 #: Early stop: periods that another pattern (multiple slip, or no slip at all) must hold after
 #: the gesture has settled.
 STOP_PERIODS_OTHER = 150
@@ -192,10 +188,13 @@ def prepare(config: SimConfig) -> KernelInputs:
     if hair.enabled:
         hair_mode = 2 if hair.mass_kg > 0 else 1
 
-    stop_periods = STOP_PERIODS if config.simulation.early_stop else 0
-    # patterns other than Helmholtz (and silence) only count once the gesture has settled
-    min_stop = int(math.ceil(settle_time_s(g) * fs + STOP_PERIODS_OTHER * period))
-    min_stop_helmholtz = int(math.ceil(STOP_PERIODS * period))
+    # Helmholtz motion held for N periods ends a run once the gesture has been settled for N
+    # periods too (an accelerating bow can still break it); silence must last longer
+    hold = config.simulation.early_stop_periods
+    stop_periods = hold if config.simulation.early_stop else 0
+    settle_samples = settle_time_s(g) * fs
+    min_stop = int(math.ceil(settle_samples + STOP_PERIODS_OTHER * period))
+    min_stop_helmholtz = int(math.ceil(settle_samples + hold * period))
 
     longest = max(round_b, round_n, float(n_tb)) + 8
     size = 1 << int(math.ceil(math.log2(longest)))
