@@ -288,6 +288,7 @@ def write_simulated_session(
     rng = np.random.default_rng(seed)
     runs = []
     rate = float(truth.simulation.sample_rate_hz)
+    full_length = dataclasses.replace(truth.simulation, early_stop=False)
     for i, (force, accel) in enumerate(gestures):
         actual = force * (1.0 + force_jitter * rng.standard_normal()) if force_jitter else force
         gesture = dataclasses.replace(
@@ -298,7 +299,8 @@ def write_simulated_session(
             beta=beta,
             duration_s=duration_s,
         )
-        run = simulate(dataclasses.replace(truth, gesture=gesture))
+        # a bowing machine records the whole gesture: never stopped early once settled
+        run = simulate(dataclasses.replace(truth, gesture=gesture, simulation=full_length))
         x, rate = apply_sensor(run.bridge_force_n, run.sample_rate_hz, sensor, rng)
         runs.append(
             {
