@@ -17,15 +17,13 @@ the kernel's online slip tracker (``kernels.msw._es_slip``) is replayed in Pytho
 rule gives a stop sample, and the full run's bridge force cut there is classified, which is
 what the kernel would have produced (a simulation is deterministic). The first line of the
 exploration is the kernel's own rule replayed, a check of the replay against the kernel.
-Rules: ``hold=N`` Helmholtz held for N periods, the last N of them after the gesture settled
-(kernel: ``simulation.early_stop_periods``, 30); ``silence=N`` no slip for N
-periods after the gesture settled (kernel: 150); ``pattern=N`` any periodic pattern of m >= 2
-slips per period held for N periods after the gesture settled (the kernel has none);
+Rules: ``hold=N`` Helmholtz held for N periods (kernel: ``simulation.early_stop_periods``, 30);
+``silence=N`` no slip for N periods after the gesture settled (kernel: 150); ``pattern=N``
+any periodic pattern of m >= 2 slips per period held for N periods after the gesture settled
+(the kernel has none);
 ``aperiodic=N`` slips in the last N periods after the gesture settled, at least one per two
 periods, with no pattern run longer than 8 slips (the kernel has none); ``after=N`` with
-``hold``: N periods after the gesture settled instead of ``hold`` (``after=0``: the kernel's
-rule until December 20, ``hold`` periods from the start whether or not the bow still
-accelerates).
+``hold``: and not before N periods after the gesture settled (the kernel has none).
 
 ``--rules "hold=45,silence=250;hold=60"`` replays those rules (``;`` between rules, ``,``
 between the settings of one) instead of the built-in list.
@@ -104,8 +102,9 @@ def stop_sample(
 ) -> int:
     """Where a rule would stop a run (``n_total``: it runs to the end); see the module doc."""
     min_silence = settle + silence * period
-    after = hold if after is None else after
-    min_helmholtz = hold * period if after == 0 else max(hold * period, settle + after * period)
+    min_helmholtz = hold * period
+    if after is not None:
+        min_helmholtz = max(min_helmholtz, settle + after * period)
     last = 0.0
     for j, (t, m, run) in enumerate(slips):
         quiet_from = max(min_silence, last + silence * period)

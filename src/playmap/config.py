@@ -439,9 +439,9 @@ class GestureConfig:
 @dataclass(frozen=True, kw_only=True)
 class SimulationConfig:
     """Numerical settings. ``early_stop`` ends a run once its classification is settled:
-    Helmholtz motion held for ``early_stop_periods`` periods, the last of them with the
-    gesture settled (docs/design/kernel.md, "Early stopping": 30 keeps the most labels, 15
-    saves the issue's 1.5x / 2x on the shipped maps and changes a few more boundary cells)."""
+    Helmholtz motion held for ``early_stop_periods`` periods, or silence (docs/design/kernel.md,
+    "Early stopping": 30 keeps the most labels; 15 saves the performance issue's 1.5x / 2x on
+    the shipped maps and changes more boundary cells)."""
 
     SECTION: ClassVar[str] = "simulation"
     sample_rate_hz: float = 88200.0

@@ -393,8 +393,7 @@ def _es_stop(
     """Whether the classification is settled at sample ``t``.
 
     - Helmholtz (one slip per period) held for ``stop_periods`` periods, after ``min_stop_h``
-      (``prepare`` puts it as many periods after the gesture has settled: while the bow still
-      accelerates, Helmholtz motion can break again);
+      (also while the bow still accelerates: established Helmholtz motion persists);
     - no slip for ``stop_other`` periods after ``min_stop`` (the gesture has settled).
 
     Multiple-slip motion never stops a run early: near the lower force limit it can hold a

@@ -188,13 +188,13 @@ def prepare(config: SimConfig) -> KernelInputs:
     if hair.enabled:
         hair_mode = 2 if hair.mass_kg > 0 else 1
 
-    # Helmholtz motion held for N periods ends a run once the gesture has been settled for N
-    # periods too (an accelerating bow can still break it); silence must last longer
+    # Helmholtz motion held for N periods ends a run, even while the bow still accelerates
+    # (counting them once it has settled was measured and not adopted: docs/design/kernel.md);
+    # other patterns and silence count only once the gesture has settled
     hold = config.simulation.early_stop_periods
     stop_periods = hold if config.simulation.early_stop else 0
-    settle_samples = settle_time_s(g) * fs
-    min_stop = int(math.ceil(settle_samples + STOP_PERIODS_OTHER * period))
-    min_stop_helmholtz = int(math.ceil(settle_samples + hold * period))
+    min_stop = int(math.ceil(settle_time_s(g) * fs + STOP_PERIODS_OTHER * period))
+    min_stop_helmholtz = int(math.ceil(hold * period))
 
     longest = max(round_b, round_n, float(n_tb)) + 8
     size = 1 << int(math.ceil(math.log2(longest)))
