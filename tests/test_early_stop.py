@@ -22,10 +22,14 @@ from playmap.simulate import simulate
 CONFIGS = Path(__file__).resolve().parents[1] / "configs"
 
 
-def _label(cfg):
-    c = classify_run(simulate(cfg))
+def _label_of(run):
+    c = classify_run(run)
     pre = c.pre_helmholtz_periods
     return c.regime, (None if math.isnan(pre) else round(pre, 9))
+
+
+def _label(cfg):
+    return _label_of(simulate(cfg))
 
 
 def _cells(name: str, num: int):
@@ -69,9 +73,7 @@ def test_early_stop_changes_no_settled_cell(name):
             early_cfg = cfg.replace_path("simulation.early_stop", True)
             early_run = simulate(early_cfg.replace_path("simulation.early_stop_periods", hold))
             samples_early[hold] += early_run.n_samples
-            c = classify_run(early_run)
-            pre = c.pre_helmholtz_periods
-            early = (c.regime, None if math.isnan(pre) else round(pre, 9))
+            early = _label_of(early_run)
             if is_settled and early != full:
                 changed[hold] += 1
                 print("changed", hold, values, full, early)

@@ -186,22 +186,26 @@ def design_dispersion(
     grid = np.linspace(_ALLPASS_A_MIN, 0.0, 96)
     grid_delays = allpass_phase_delays(grid, omega)
 
-    def misfit(a: float, sections: int) -> np.ndarray:
-        e = fixed + sections * allpass_phase_delay(a, omega)
-        return np.asarray(e - e.mean())
+    def delay_error(a: float, sections: int) -> np.ndarray:
+        return np.asarray(fixed + sections * allpass_phase_delay(a, omega))
+
+    def centred_sum_of_squares(a: float, sections: int) -> float:
+        e = delay_error(a, sections)
+        return float(np.sum((e - e.mean()) ** 2))
 
     best: tuple[float, Dispersion] | None = None
     for sections in range(1, 33):
         e = fixed[None, :] + sections * grid_delays
         i = int(np.argmin(np.sum((e - e.mean(axis=1, keepdims=True)) ** 2, axis=1)))
         sol = minimize_scalar(
-            lambda a, s=sections: float(np.sum(misfit(a, s) ** 2)),
+            centred_sum_of_squares,
             bounds=(grid[max(i - 1, 0)], grid[min(i + 1, grid.size - 1)]),
+            args=(sections,),
             method="bounded",
             options={"xatol": 1e-12},
         )
         a = float(sol.x)
-        e_a = fixed + sections * allpass_phase_delay(a, omega)
+        e_a = delay_error(a, sections)
         correction = min(max(float(e_a.mean()), 0.0), _MAX_CORRECTION_SAMPLES)
         err = float(np.max(np.abs(e_a - correction) / target))
         cand = Dispersion(sections, a, correction)
