@@ -69,8 +69,8 @@ def test_early_stop_changes_no_settled_cell(name):
         samples_full += round(cfg.gesture.duration_s * cfg.simulation.sample_rate_hz)
         is_settled = full == longer
         settled += is_settled
+        early_cfg = cfg.replace_path("simulation.early_stop", True)
         for hold in HOLDS:
-            early_cfg = cfg.replace_path("simulation.early_stop", True)
             early_run = simulate(early_cfg.replace_path("simulation.early_stop_periods", hold))
             samples_early[hold] += early_run.n_samples
             early = _label_of(early_run)
