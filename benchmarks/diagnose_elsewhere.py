@@ -255,6 +255,12 @@ def diagnose_one(
     before, after = data["error_before"], data["error_after"]
     rate = data["settings"]["model_sample_rate_hz"]
     floor = truth_error(folder, effect, rate, string, declare_sensor)
+    between_takes = data["noise"]["takes_floor"]  # None for one take of each gesture
+    takes_floor = excess_ratio = None
+    if between_takes is not None:
+        takes_floor = round(between_takes["error"], 4)
+        if between_takes["excess_ratio"] is not None:
+            excess_ratio = round(between_takes["excess_ratio"], 3)
     return {
         "hidden": effect,
         "string": string,
@@ -272,6 +278,8 @@ def diagnose_one(
         "threshold": round(data["noise"]["threshold"], 4),
         "runs_to_resolve": data["noise"].get("runs_to_resolve"),
         "truth_error": round(floor, 4),
+        "takes_floor": takes_floor,
+        "excess_ratio": excess_ratio,
         "truth_ratio": round(floor / before, 3) if before > 0 else None,
         "candidates": {c["effect"]: round(c["error_after"], 4) for c in data["candidates"]},
         "wall_s": round(time.perf_counter() - t0, 1),

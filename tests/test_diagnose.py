@@ -244,6 +244,56 @@ def test_takes_of_one_gesture_share_a_shape_group():
         ResidualConfig(shape_groups="force")
 
 
+def test_the_takes_floor_scores_the_recordings_against_themselves():
+    from playmap.diagnose.report import _floor_line
+    from playmap.diagnose.residual import ResidualConfig, extract_features, take_floor
+    from playmap.sensor import SensorModel, apply_sensor
+    from playmap.simulate import simulate
+
+    cfg = _config({**MACHINE_FRICTION})
+    gestures = [(0.45, 1.0), (0.7, 2.0), (1.1, 4.0)]
+    clean = []
+    for force, accel in gestures:
+        g = dataclasses.replace(cfg.gesture, force_n=force, accel_m_s2=accel, duration_s=DURATION_S)
+        clean.append(simulate(dataclasses.replace(cfg, gesture=g)).bridge_force_n)
+
+    def floor_of(sensor: SensorModel, residual: ResidualConfig | None = None):
+        rng = np.random.default_rng(5)
+        feats, keys = [], []
+        for key, x in enumerate(clean):
+            for _take in range(2):
+                y, fs = apply_sensor(x, FS_HZ, sensor, rng)
+                feats.append(extract_features(y, fs, F0_HZ, BETA, gestures[key][0]))
+                keys.append(key)
+        return take_floor(feats, keys, residual), feats, keys
+
+    # identical takes: nothing between them, even with a sensor declared (both sides are
+    # recordings, so neither is passed through it again)
+    same, feats, keys = floor_of(SensorModel())
+    assert (same.error, same.pairs, same.gestures) == (0.0, 3, 3)
+    declared = take_floor(feats, keys, ResidualConfig(sensor_cutoff_hz=2000.0))
+    assert declared.error == 0.0
+    # the recording chain's noise and hum are what the floor measures
+    quiet = floor_of(SensorModel(snr_db=60.0))[0]
+    noisy = floor_of(SensorModel(snr_db=25.0, hum_rms_ratio=0.05))[0]
+    assert quiet.error < 0.02
+    assert noisy.error > quiet.error + 0.02
+    assert noisy.components["first_slip_time"] > quiet.components["first_slip_time"]
+    line = _floor_line(noisy.as_dict())
+    assert f"{noisy.error:.4f} ± {noisy.error_se:.4f}" in line and "3 pairs of 3" in line
+    # what is above the floor is what a model could still explain
+    excess = noisy.excess(noisy.error + 0.1, noisy.error + 0.025)
+    assert excess["excess_before"] == pytest.approx(0.1)
+    assert excess["excess_ratio"] == pytest.approx(0.25)
+    assert "above it, the model after 0.0250 (25% of that)" in _floor_line(
+        {**noisy.as_dict(), **excess}
+    )
+    assert math.isnan(noisy.excess(noisy.error, noisy.error)["excess_ratio"])
+    # three takes of one gesture are three pairs; no gesture recorded twice, no floor
+    assert take_floor(feats[:2] + feats[:1], [0, 0, 0]).pairs == 3
+    assert take_floor(feats[::2], [0, 1, 2]) is None
+
+
 def test_residual_components_are_capped_and_combined():
     from playmap.diagnose.residual import COMPONENTS, ResidualConfig, run_losses, weight_vector
 
@@ -685,7 +735,12 @@ def test_report_files_figures_and_improved_config(diagnoses):
     from playmap.plot.diagnosis import draw_diagnosis
 
     _folder, out, report = diagnoses("torsion")
-    assert (out / "report.md").read_text().startswith("# Diagnosis")
+    summary = (out / "report.md").read_text()
+    assert summary.startswith("# Diagnosis")
+    # every gesture of the test sessions is recorded once: no takes, so no floor, and the
+    # summary says how to measure it
+    assert json.loads((out / "report.json").read_text())["noise"]["takes_floor"] is None
+    assert "own floor: not measured" in summary
     paths = draw_diagnosis(report)
     for path in paths.values():
         assert path.exists() and path.stat().st_size > 1000

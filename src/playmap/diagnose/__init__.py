@@ -37,6 +37,7 @@ from playmap.diagnose.residual import (
     component_means,
     extract_features,
     sensor_shape_distances,
+    take_floor,
 )
 from playmap.diagnose.search import (
     CANDIDATES,
@@ -340,6 +341,12 @@ def diagnose(
     t0 = lap("classify", t0)
     counts = {k: measured_regimes.count(k) for k in sorted(set(measured_regimes))}
     say(f"[2/7] classified {n} runs: " + ", ".join(f"{v} {k}" for k, v in counts.items()))
+    floor = take_floor(measured, [g.take_key() for g in gestures], rcfg)
+    if floor is not None:
+        say(
+            f"      takes of one gesture against each other: {floor.error:.4f} "
+            f"({floor.pairs} pairs of {floor.gestures} gestures, the recordings' own floor)"
+        )
 
     fs_model = sample_rate_hz or _model_rate(rates, [g.beta for g in gestures], session.f0_hz)
     nominal = build(SimConfig, {"string": string, "simulation": {"sample_rate_hz": fs_model}})
@@ -551,6 +558,9 @@ def diagnose(
                 default=math.nan,
             ),
             "runs_to_resolve": decision.runs_to_resolve,
+            "takes_floor": None
+            if floor is None
+            else {**floor.as_dict(), **floor.excess(base_cv.error_after, error_after)},
             "method": "threshold = max(1.645 x bootstrap SE over runs of the best candidate's "
             "per-run improvement (one-sided 95 %), 1.645 x sqrt2 x SD of the base error "
             "under tiny (0.2 %) friction perturbations, 0.01)",

@@ -149,6 +149,7 @@ class Report:
             f"- error before (calibrated base model, held out): {self.error_before:.4f} "
             f"(in-sample fit on all runs: {self.error_before_fit:.4f})",
             f"- error after: {self.error_after:.4f}",
+            _floor_line(self.noise.get("takes_floor")),
             f"- decision: {self.decision}",
             "",
             "Calibrated base: "
@@ -222,6 +223,29 @@ class Report:
             lines += ["## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in figs]
             lines.append("")
         return "\n".join(lines)
+
+
+def _floor_line(floor: dict[str, Any] | None) -> str:
+    """The summary's line on the recordings' own floor (``noise.takes_floor``)."""
+    if floor is None:
+        return (
+            "- the recordings' own floor: not measured (no gesture was recorded twice; two "
+            "takes of a few gestures measure it)"
+        )
+    se = floor.get("error_se")
+    spread = f" ± {se:.4f}" if se is not None and math.isfinite(se) else ""
+    ratio = floor.get("excess_ratio")
+    left = (
+        f"; the base model is {floor['excess_before']:.4f} above it, the model after "
+        f"{floor['excess_after']:.4f} ({ratio:.0%} of that)"
+        if ratio is not None and math.isfinite(ratio)
+        else ""
+    )
+    return (
+        f"- the recordings' own floor: {floor['error']:.4f}{spread} (takes of one gesture "
+        f"against each other, {floor['pairs']} pairs of {floor['gestures']} gestures): an "
+        f"error near it is about as good as these recordings can show{left}"
+    )
 
 
 def _fmt(v: Any) -> str:

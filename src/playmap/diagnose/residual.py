@@ -27,6 +27,7 @@ numpy; nothing simulates.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -48,6 +49,7 @@ __all__ = [
     "run_components",
     "run_losses",
     "sensor_shape_distances",
+    "take_floor",
     "weight_vector",
 ]
 
@@ -772,3 +774,68 @@ def component_means(components: np.ndarray) -> dict[str, float]:
         col = c[:, j][np.isfinite(c[:, j])]
         out[name] = float(col.mean()) if col.size else math.nan
     return out
+
+
+@dataclass(frozen=True)
+class TakeFloor:
+    """What the recordings score against themselves: for every pair of takes of one gesture,
+    one take scored against the other as a run is scored against its simulation (0..1, the
+    diagnosis's metric).
+
+    ``error``: the mean combined loss over the pairs; ``error_se`` its standard error, the
+    pairs taken as independent (NaN for one pair); ``components``: each component's mean.
+    Two takes differ by the recording chain's noise and hum, by the machine's force control
+    and by the string's sensitive dependence, none of which a model can follow, so a model's
+    error near ``error`` is about as good as these recordings can show."""
+
+    error: float
+    error_se: float
+    pairs: int
+    gestures: int
+    components: dict[str, float]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready dict."""
+        return dataclasses.asdict(self)
+
+    def excess(self, error_before: float, error_after: float) -> dict[str, float]:
+        """The errors above the floor: ``excess_before``, ``excess_after`` and
+        ``excess_ratio`` (after over before; NaN where the base model is not above the floor):
+        the share of what a model could still explain that the chosen effect left."""
+        before, after = error_before - self.error, error_after - self.error
+        return {
+            "excess_before": before,
+            "excess_after": after,
+            "excess_ratio": after / before if before > 0 else math.nan,
+        }
+
+
+def take_floor(
+    measured: Sequence[RunFeatures],
+    keys: Sequence[Any],
+    config: ResidualConfig | None = None,
+) -> TakeFloor | None:
+    """The recordings' own floor (:class:`TakeFloor`) from the runs whose ``keys`` (the
+    gestures' take keys, hashable) are equal; None where no gesture was recorded twice.
+
+    Both sides are recordings, so neither is passed through the declared sensor and steady
+    shapes are compared take by take (not averaged over the gesture's takes)."""
+    members: dict[Any, list[int]] = {}
+    for i, key in enumerate(keys):
+        members.setdefault(key, []).append(i)
+    groups = [idx for idx in members.values() if len(idx) > 1]
+    pairs = [pair for idx in groups for pair in itertools.combinations(idx, 2)]
+    if not pairs:
+        return None
+    comps = component_matrix(
+        [measured[a] for a, _ in pairs], [measured[b] for _, b in pairs], config
+    )
+    losses = run_losses(comps, weight_vector(config))
+    se = float(losses.std(ddof=1) / math.sqrt(losses.size)) if losses.size > 1 else math.nan
+    return TakeFloor(
+        error=float(losses.mean()),
+        error_se=se,
+        pairs=len(pairs),
+        gestures=len(groups),
+        components=component_means(comps),
+    )
