@@ -847,7 +847,13 @@ def test_close_the_loop_pipeline_runs_pruned(tmp_path):
     spec = importlib.util.spec_from_file_location("close_the_loop", path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(1.0, 4.0))
+    # the two gestures at 0.45 N are each recorded twice (takes differing in their noise)
+    folder = make_session(tmp_path, "none", forces=(0.45, 0.45, 1.1), accels=(1.0, 4.0))
     written = module.main(folder, tmp_path / "loop", prune=2)
     for name in ("report", "config", "improved_map", "measured_map", "figure_regimes"):
         assert written[name].exists(), name
+    data = json.loads(written["report"].read_text())
+    floor = data["noise"]["takes_floor"]
+    assert (floor["pairs"], floor["gestures"]) == (2, 2)
+    assert 0.0 <= floor["error"] < data["error_before"]
+    assert floor["excess_before"] == pytest.approx(data["error_before"] - floor["error"])
