@@ -85,6 +85,27 @@ def test_column_order_is_free_and_bom_is_accepted(tmp_path: Path):
     assert run.run_id == "x" and run.metadata == {"note": "hello"}
 
 
+def test_windows_folder_separators_in_file_are_accepted(tmp_path: Path):
+    folder = write_session(tmp_path, runs3()[:1], sample_rate_hz=FS, duration_s=DUR)
+    (written,) = read_session(folder).runs
+    signal_n, _ = written.load_signal()
+    relative = written.file.relative_to(folder)
+    nested = folder / "signals" / "day 1" / relative.name
+    nested.parent.mkdir(parents=True)
+    written.file.rename(nested)
+    text = (folder / "runs.csv").read_text()
+    windows = "signals\\day 1\\" + relative.name
+    (folder / "runs.csv").write_text(text.replace(relative.as_posix(), windows, 1))
+    assert windows in (folder / "runs.csv").read_text()
+    (run,) = read_session(folder).runs
+    assert run.file == nested
+    np.testing.assert_array_equal(run.load_signal()[0], signal_n)
+    # a name that is neither a file as written nor with "/" is still refused, as written
+    (folder / "runs.csv").write_text(text.replace(relative.as_posix(), "signals\\nope.wav", 1))
+    with pytest.raises(InputError, match=r"'signals\\\\nope.wav' does not exist"):
+        read_session(folder)
+
+
 def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
     folder = write_session(
         tmp_path, runs3()[:1], instrument=None, sample_rate_hz=FS, duration_s=DUR
@@ -192,6 +213,22 @@ def test_missing_column_and_signal_kind(session: Path):
     with pytest.raises(InputError, match="unsupported signal kind 'velocity'") as info:
         read_session(session)
     assert info.value.location == "row 2 (line 3), column signal"
+
+
+def test_missing_columns_say_why_when_the_separator_or_case_differs(session: Path):
+    text = (session / "runs.csv").read_text()
+    header, rest = text.split("\n", 1)
+    for sep, said in ((";", "semicolons"), ("\t", "tabs")):
+        (session / "runs.csv").write_text(header.replace(",", sep) + "\n" + rest)
+        with pytest.raises(InputError, match=f"split by {said}: runs.csv must be comma separated"):
+            read_session(session)
+    (session / "runs.csv").write_text(text.replace("force_n", "Force_N", 1))
+    with pytest.raises(InputError, match="missing required column force_n") as info:
+        read_session(session)
+    assert "found 'Force_N': column names are lower case" in str(info.value)
+    (session / "runs.csv").write_text(text.replace("force_n", "bow_force", 1))
+    with pytest.raises(InputError, match=r"missing required column force_n \(required: [^;]*$"):
+        read_session(session)
 
 
 def test_npy_without_sample_rate_is_refused(session: Path):

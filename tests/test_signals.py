@@ -99,7 +99,7 @@ def test_bad_wav_files_are_refused_naming_the_file(tmp_path: Path, name, make, m
 @pytest.mark.parametrize(
     ("make", "message"),
     [
-        (lambda p: np.save(p, np.zeros((900, 2))), r"must be a 1-D array; it has shape \(900, 2\)"),
+        (lambda p: np.save(p, np.zeros((900, 2))), r"must be a 1-D array .*shape \(900, 2\)"),
         (lambda p: np.save(p, np.zeros(900, complex)), "real numeric array"),
         (lambda p: np.save(p, np.r_[np.zeros(900), np.inf]), "1 NaN or infinite samples"),
         (lambda p: p.write_bytes(np.lib.format.MAGIC_PREFIX + b"\x01\x00junk"), "cannot decode"),
@@ -110,6 +110,15 @@ def test_bad_npy_files_are_refused(tmp_path: Path, make, message):
     make(path)
     with pytest.raises(InputError, match=message):
         check_signal(path, FS)
+
+
+@pytest.mark.parametrize("shape", [(-1, 1), (1, -1), (1, -1, 1)])
+def test_npy_column_and_row_vectors_are_read_as_one_signal(tmp_path: Path, shape):
+    x = tone()
+    np.save(tmp_path / "a.npy", x.reshape(shape))
+    samples, rate = decode(tmp_path / "a.npy", FS)
+    assert samples.shape == x.shape and rate == FS
+    np.testing.assert_array_equal(samples, x)
 
 
 def test_csv_names_the_bad_line(tmp_path: Path):

@@ -176,6 +176,31 @@ _RULES: dict[str, tuple[str, Any]] = {
 }
 
 
+def _signal_path(session: Path, text: str) -> Path:
+    """The signal file a manifest names, relative to the session folder. A manifest written
+    on Windows separates folders with backslashes (``signals\\day1\\r01.wav``): where the
+    name as written is not a file and holds one, it is read with ``/`` instead (on POSIX a
+    backslash is a legal file-name character, so the name as written is tried first)."""
+    file = session / text
+    if "\\" in text and not file.is_file():
+        converted = session / text.replace("\\", "/")
+        if converted.is_file():
+            return converted
+    return file
+
+
+def _header_hint(header: list[str], missing: list[str]) -> str:
+    """Why a header may lack required columns: another separator, or other letter case."""
+    if len(header) == 1 and any(sep in header[0] for sep in ";\t"):
+        sep = "semicolons" if ";" in header[0] else "tabs"
+        return f"; the header is one column split by {sep}: runs.csv must be comma separated"
+    by_lower = {name.lower(): name for name in header}
+    near = [f"{by_lower[c]!r}" for c in missing if c in by_lower]
+    if near:
+        return f"; found {', '.join(near)}: column names are lower case, as listed"
+    return ""
+
+
 def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, int, list[str]]]]:
     """Header and ``(row, line, cells)`` of a manifest; blank lines are skipped."""
     source = str(path)
@@ -212,7 +237,7 @@ def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, int, list[str]]]]
         raise InputError(
             source,
             f"missing required column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
-            f"(required: {', '.join(REQUIRED_COLUMNS)})",
+            f"(required: {', '.join(REQUIRED_COLUMNS)}){_header_hint(header, missing)}",
             "header",
         )
     if not rows:
@@ -259,7 +284,7 @@ def _parse_run(
             f"unsupported signal kind {kind!r}; supported: {', '.join(SIGNAL_KINDS)}",
             f"{where}, column signal",
         )
-    file = session / cell["file"]
+    file = _signal_path(session, cell["file"])
     suffix = file.suffix.lower()
     if suffix not in signals.READERS:
         raise InputError(

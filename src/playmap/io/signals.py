@@ -131,8 +131,12 @@ def _read_npy(path: Path, sample_rate_hz: float | None) -> tuple[np.ndarray, flo
         raise InputError(str(path), f"cannot decode as .npy: {exc}") from None
     if not isinstance(data, np.ndarray):
         raise InputError(str(path), "must hold a single array, not an archive")
+    if data.ndim > 1 and sum(n > 1 for n in data.shape) <= 1:
+        data = data.reshape(-1)  # a column or row vector, as MATLAB and pandas exports write
     if data.ndim != 1:
-        raise InputError(str(path), f"must be a 1-D array; it has shape {data.shape}")
+        raise InputError(
+            str(path), f"must be a 1-D array (or one column or row); it has shape {data.shape}"
+        )
     if data.dtype.kind not in "fiu":
         raise InputError(str(path), f"must be a real numeric array; its dtype is {data.dtype}")
     return data.astype(np.float64), rate_hz
