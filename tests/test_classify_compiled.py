@@ -136,6 +136,23 @@ def test_exact_medians_match_numpy(n: int) -> None:
 
 
 @pytest.mark.parametrize("n", SIZES)
+def test_linear_quantile_matches_numpy(n: int) -> None:
+    from playmap.classify.drop_filter import quantile_linear
+
+    if n == 0:
+        return
+    rng = np.random.default_rng(n)
+    for x in records(n, n + 1):
+        for q in (0.0, 0.1, 0.25, 0.5, 0.9, 1.0, float(rng.random())):
+            before = x.copy()
+            assert quantile_linear(x, q) == float(np.quantile(x, q))  # bit for bit
+            assert np.array_equal(x, before)  # the input is left as it was
+    x = np.arange(float(n))
+    x[n // 2] = np.nan
+    assert math.isnan(quantile_linear(x, 0.9)) and math.isnan(np.quantile(x, 0.9))
+
+
+@pytest.mark.parametrize("n", SIZES)
 def test_pairwise_sum_and_correlation_match_numpy(n: int) -> None:
     from playmap.classify.pattern_kernels import correlation, pairwise_sum
 

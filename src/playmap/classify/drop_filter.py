@@ -24,6 +24,7 @@ __all__ = [
     "drop_peaks",
     "median_inplace",
     "noise_sigma",
+    "quantile_linear",
     "step_filter",
 ]
 
@@ -157,6 +158,40 @@ def _middle(a: np.ndarray, k: int, odd: bool) -> float:
         if a[i] > lower:
             lower = a[i]
     return (lower + upper) / 2
+
+
+@njit(cache=True, nogil=True)
+def quantile_linear(a: np.ndarray, q: float) -> float:
+    """``np.quantile(a, q)`` (its default ``linear`` method) of a non-empty 1-D array, for
+    ``0 <= q <= 1``; NaN if any value is. The same two order statistics and numpy's own
+    interpolation (``_lerp``: from the upper one when the weight is 1/2 or more), so the
+    value is bit for bit numpy's, without its 20-100 us of Python per call."""
+    n = a.size
+    for i in range(n):
+        if a[i] != a[i]:
+            return np.nan
+    work = a.copy()
+    v = (n - 1) * q
+    if v >= n - 1:  # numpy takes the last value twice, with the weight v + 1
+        hi = n - 1
+        lo = hi
+        gamma = v + 1.0
+    else:
+        prev = np.floor(v)
+        lo = int(prev)
+        hi = lo + 1
+        gamma = v - prev
+    upper = _select(work, hi)
+    lower = upper
+    if lo < hi:
+        lower = work[0]  # the lo-th: the largest left of the hi-th
+        for i in range(1, hi):
+            if work[i] > lower:
+                lower = work[i]
+    diff = upper - lower
+    if gamma >= 0.5:
+        return upper - diff * (1.0 - gamma)
+    return lower + diff * gamma
 
 
 @njit(cache=True, nogil=True)

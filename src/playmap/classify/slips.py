@@ -240,7 +240,7 @@ def detect_drops(
     scale_quantile : quantile, over nominal periods, of each period's largest drop that
         defines ``scale`` (reported; a scale below the noise floor means no slips at all).
     """
-    from playmap.classify.drop_filter import drop_filter, drop_peaks
+    from playmap.classify.drop_filter import drop_filter, drop_peaks, quantile_linear
 
     x = np.ascontiguousarray(bridge_force, dtype=np.float64)
     w = max(1, int(round(window_s * sample_rate_hz)))
@@ -252,7 +252,7 @@ def detect_drops(
     raw, q, polarity, block_max = drop_filter(x, w, block, BASELINE_POINTS)
     if q.size < 3:
         return DropDetection(np.empty(0), np.empty(0), np.empty(0), 1, 0.0, 0.0, w, q)
-    scale = float(np.quantile(block_max, scale_quantile))
+    scale = float(quantile_linear(block_max, float(scale_quantile)))  # np.quantile's value
     noise = white_noise_sigma(x) * np.sqrt(2.0 / w)
     detection = DropDetection(np.empty(0), np.empty(0), np.empty(0), polarity, scale, noise, w, q)
     if not scale > min_drop_snr * noise:
