@@ -153,11 +153,18 @@ def _middle(a: np.ndarray, k: int, odd: bool) -> float:
     upper = _select(a, k)
     if odd:
         return upper
-    lower = a[0]  # the (k - 1)-th: the largest left of the k-th
+    return (_largest_left(a, k) + upper) / 2
+
+
+@njit(cache=True, nogil=True)
+def _largest_left(a: np.ndarray, k: int) -> float:
+    """The ``(k - 1)``-th smallest of ``a`` (``k >= 1``) once :func:`_select` has put the
+    ``k``-th at ``a[k]``: the largest of ``a[:k]``."""
+    lower = a[0]
     for i in range(1, k):
         if a[i] > lower:
             lower = a[i]
-    return (lower + upper) / 2
+    return lower
 
 
 @njit(cache=True, nogil=True)
@@ -182,12 +189,7 @@ def quantile_linear(a: np.ndarray, q: float) -> float:
         hi = lo + 1
         gamma = v - prev
     upper = _select(work, hi)
-    lower = upper
-    if lo < hi:
-        lower = work[0]  # the lo-th: the largest left of the hi-th
-        for i in range(1, hi):
-            if work[i] > lower:
-                lower = work[i]
+    lower = _largest_left(work, hi) if lo < hi else upper
     diff = upper - lower
     if gamma >= 0.5:
         return upper - diff * (1.0 - gamma)
