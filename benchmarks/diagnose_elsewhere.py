@@ -36,7 +36,7 @@ could reach on that session.
     .venv/bin/python benchmarks/diagnose_elsewhere.py [--effects none,torsion,...]
         [--seed 1] [--workers 2] [--runs 16|48] [--takes 1] [--model-rate-hz 88200]
         [--declare-losses] [--declare-sensor] [--string cello_d|violin_a] [--keep DIR]
-        [--budget 1]
+        [--budget 1] [--folds 3]
 """
 
 from __future__ import annotations
@@ -236,6 +236,7 @@ def diagnose_one(
     string: str = "cello_d",
     declare_sensor: bool = False,
     budget: float = 1.0,
+    folds: int = 3,
 ) -> dict[str, Any]:
     from playmap.diagnose import diagnose
 
@@ -250,6 +251,7 @@ def diagnose_one(
         progress=False,
         sample_rate_hz=model_rate_hz,
         budget=budget,
+        folds=folds,
     )
     data = json.loads((root / effect / "out" / "report.json").read_text())
     before, after = data["error_before"], data["error_after"]
@@ -267,6 +269,7 @@ def diagnose_one(
         "declared_sensor": declare_sensor,
         "model_rate_hz": data["settings"]["model_sample_rate_hz"],
         "budget": budget,
+        "folds": folds,
         "runs": runs * takes,
         "takes": takes,
         "named": data["best_effect"],
@@ -319,6 +322,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--budget", type=float, default=1.0, help="the diagnosis's optimiser budget (1 = default)"
     )
+    parser.add_argument(
+        "--folds", type=int, default=3, help="the diagnosis's cross-validation folds (3)"
+    )
     args = parser.parse_args(argv)
     effects = [e for e in args.effects.split(",") if e]
     unknown = sorted(set(effects) - set(EFFECTS))
@@ -344,6 +350,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.string,
                 args.declare_sensor,
                 args.budget,
+                args.folds,
             )
             results.append(res)
             print(json.dumps(res), flush=True)
@@ -363,6 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         "declared_losses": args.declare_losses,
         "declared_sensor": args.declare_sensor,
         "string": args.string,
+        "folds": args.folds,
     }
     print(json.dumps(summary), flush=True)
     return 0

@@ -323,6 +323,28 @@ def test_bad_session_is_refused_before_any_simulation(tmp_path, monkeypatch):
     assert not (tmp_path / "r.json").exists()
 
 
+def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import playmap.diagnose.calibrate as cal
+    from playmap.cli import app
+    from playmap.diagnose import diagnose
+
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated before checking the folds")
+
+    monkeypatch.setattr(cal, "simulate_features", boom)
+    for folds in (1, 0, 2.5):
+        with pytest.raises(InputError, match="folds: must be an integer, 2 or more"):
+            diagnose(folder, tmp_path / "r.json", workers=0, folds=folds)
+    args = ["diagnose", str(folder), "--report", str(tmp_path / "r.json"), "--folds", "1"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and "--folds" in result.output
+    assert not (tmp_path / "r.json").exists()
+
+
 @pytest.mark.parametrize(
     ("table", "rule"),
     [("cutoff_hz = -5000.0", "cutoff_hz must be"), ("cutoff_hz = 5000.0\norder = 0", "order must")],

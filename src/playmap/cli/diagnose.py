@@ -61,6 +61,16 @@ def diagnose_command(
             "coarser).",
         ),
     ] = 1.0,
+    folds: Annotated[
+        int,
+        typer.Option(
+            "--folds",
+            min=2,
+            help="Cross-validation folds over the runs' gestures (each candidate is fitted "
+            "on all folds but one and scored on that one); 5 fits on 80 %% of the runs "
+            "instead of 67 %%, for about 1.6 x the search time.",
+        ),
+    ] = 3,
     seed: Annotated[
         int, typer.Option("--seed", help="Seed of folds, optimiser, perturbations, bootstrap.")
     ] = 0,
@@ -96,6 +106,7 @@ def diagnose_command(
         progress=not (quiet or STATE["quiet"]),
         bars=progress_enabled(quiet),
         seed=seed,
+        folds=folds,
         budget=budget,
         sample_rate_hz=model_rate_hz,
     )

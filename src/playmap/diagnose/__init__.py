@@ -269,7 +269,10 @@ def diagnose(
     progress : print one line per stage on stderr.
     bars : also draw a progress bar per stage (default: with ``progress`` on a terminal).
     seed : seed of every random choice (folds, optimiser, perturbations, bootstrap).
-    folds : cross-validation folds over runs (2-3 for 12-24 runs).
+    folds : cross-validation folds over the distinct gestures (at least 2; at most one per
+        gesture). 3 by default; 5 fits each candidate on more of the runs, which on 16-run
+        sessions scores the right effect lower, for about 1.6 x the search time
+        (docs/design/residual-metric.md, "December 21").
     sample_rate_hz : model sample rate, Hz (default: the recordings' rate doubled up to at
         least 80 kHz, see :func:`_model_rate`).
     features, residual : feature and residual settings.
@@ -297,6 +300,8 @@ def diagnose(
         return time.perf_counter()
 
     show = progress and (sys.stderr.isatty() if bars is None else bars)
+    if isinstance(folds, bool) or not isinstance(folds, int) or folds < 2:
+        raise InputError("folds", f"must be an integer, 2 or more; got {folds!r}")
     fcfg = features or FeatureConfig()
     rcfg = residual or ResidualConfig()
     session = read_session(session_path)  # refuses a bad session before any work
