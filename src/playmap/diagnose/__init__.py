@@ -270,9 +270,9 @@ def diagnose(
     bars : also draw a progress bar per stage (default: with ``progress`` on a terminal).
     seed : seed of every random choice (folds, optimiser, perturbations, bootstrap).
     folds : cross-validation folds over the distinct gestures (at least 2; at most one per
-        gesture). 3 by default; 5 fits each candidate on more of the runs, which on 16-run
-        sessions scores the right effect lower, for about 1.6 x the search time
-        (docs/design/residual-metric.md, "December 21").
+        gesture). 3 by default; 5 fits each candidate on 80 % of the runs instead of 67 %,
+        for about 1.6 x the search time, and moves the verdicts of 16-run sessions both ways
+        (docs/design/residual-metric.md, "More folds").
     sample_rate_hz : model sample rate, Hz (default: the recordings' rate doubled up to at
         least 80 kHz, see :func:`_model_rate`).
     features, residual : feature and residual settings.
