@@ -323,6 +323,127 @@ def test_bad_session_is_refused_before_any_simulation(tmp_path, monkeypatch):
     assert not (tmp_path / "r.json").exists()
 
 
+def _no_simulation(monkeypatch):
+    import playmap.diagnose.calibrate as cal
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated before validating the request")
+
+    monkeypatch.setattr(cal, "simulate_features", boom)
+
+
+def _two_runs(tmp_path, **kwargs):
+    runs = [{"run_id": "a", "force_n": 1.0}, {"run_id": "b", "force_n": 2.0}]
+    return write_session(tmp_path, runs, sample_rate_hz=8000.0, duration_s=0.1, **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("options", "rule"),
+    [
+        ({"seed": -1}, r"seed \(--seed\): must be an integer >= 0"),
+        ({"budget": math.inf}, r"budget \(--budget\): must be a finite number from 0.05"),
+        ({"budget": 0.0}, r"budget \(--budget\): must be a finite number from 0.05"),
+        ({"sample_rate_hz": math.inf}, r"--model-rate-hz\): must be a finite number > 0"),
+        ({"sample_rate_hz": 3e6}, r"--model-rate-hz\): .*at most 2e\+06 Hz"),
+    ],
+)
+def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, options, rule):
+    from playmap.diagnose import diagnose
+
+    folder = _two_runs(tmp_path)
+    _no_simulation(monkeypatch)
+    with pytest.raises(InputError, match=rule):
+        diagnose(folder, tmp_path / "r.json", workers=0, **options)
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_a_session_of_one_run_is_refused(tmp_path, monkeypatch):
+    from playmap.diagnose import diagnose
+
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    _no_simulation(monkeypatch)
+    with pytest.raises(InputError, match=r"runs\.csv: diagnose needs at least 2 runs.* has 1"):
+        diagnose(folder, tmp_path / "r.json", workers=0)
+
+
+@pytest.mark.parametrize(
+    ("run", "rule"),
+    [
+        # a bow position the model can only resolve above its 2 MHz
+        ({"beta": 1e-4}, r"row 2, run 'b', column beta\): beta 0.0001 needs a model rate"),
+        # longer than the model's 60 s
+        ({"duration_s": 61.0}, r"row 2, run 'b'\): the model cannot .*gesture.duration_s"),
+        # shorter than the classifier's steady window of 10 periods (68 ms)
+        ({"duration_s": 0.06}, r"run 'b'\): .*duration_s: must span at least 10 periods"),
+    ],
+)
+def test_a_gesture_the_model_cannot_simulate_is_refused_naming_the_run(
+    tmp_path, monkeypatch, run, rule
+):
+    from playmap.diagnose import diagnose
+    from playmap.testing import synthetic_helmholtz
+
+    duration = run.pop("duration_s", 0.1)
+    samples = synthetic_helmholtz(sample_rate_hz=2000.0, duration_s=duration)
+    runs = [{"run_id": "a"}, {"run_id": "b", "samples": samples, "format": "npy", **run}]
+    folder = write_session(tmp_path, runs, sample_rate_hz=2000.0, duration_s=0.1)
+    _no_simulation(monkeypatch)
+    with pytest.raises(InputError, match=rule):
+        diagnose(folder, tmp_path / "r.json", workers=0)
+
+
+def test_outputs_that_would_clash_are_refused_and_nothing_is_overwritten(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from playmap.cli import app
+    from playmap.diagnose import diagnose
+
+    folder = _two_runs(tmp_path)
+    _no_simulation(monkeypatch)
+    config = tmp_path / "improved.toml"
+    config.write_text("# an earlier result\n")
+    manifest = (folder / "runs.csv").read_text()
+    (tmp_path / "folder").mkdir()
+    cases = [
+        (tmp_path / "r.md", None, "summary and report would both be written"),
+        (tmp_path / "folder", None, "is an existing folder"),
+        (folder / "runs.csv", None, "would overwrite a session file"),
+        (tmp_path / "r.json", tmp_path / "r.md", "config and summary would both be written"),
+        (tmp_path / "r.json", tmp_path / "folder", r"out_config \(--out-config\): config path"),
+        (config / "r.json", config, "lies below a file"),
+    ]
+    for report, out_config, rule in cases:
+        with pytest.raises(InputError, match=rule):
+            diagnose(folder, report, out_config=out_config, workers=0)
+    assert config.read_text() == "# an earlier result\n"
+    assert (folder / "runs.csv").read_text() == manifest
+    args = ["diagnose", str(folder), "--report", str(tmp_path / "r.md")]
+    args += ["--out-config", str(config)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and "give it a .json name" in result.output
+    assert config.read_text() == "# an earlier result\n"
+    assert not (tmp_path / "r.md").exists()
+
+
+def test_f0_and_z0_can_be_given_where_instrument_toml_has_none(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from playmap.cli import app
+    from playmap.diagnose import diagnose
+
+    folder = _two_runs(tmp_path, instrument=None)
+    _no_simulation(monkeypatch)
+    with pytest.raises(InputError, match=r"f0_hz is not given.*--f0-hz"):
+        diagnose(folder, tmp_path / "r.json", workers=0)
+    # with both values the session is read and the work starts (here: the simulation stub)
+    with pytest.raises(AssertionError, match="simulated before validating"):
+        diagnose(folder, tmp_path / "r.json", workers=0, f0_hz=146.8, z0_kg_s=0.55)
+    args = ["diagnose", str(folder), "--report", str(tmp_path / "r.json"), "--f0-hz", "-1"]
+    args += ["--z0-kg-s", "0.55"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2 and "f0_hz must be a finite number > 0" in result.output
+
+
 def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 
@@ -347,7 +468,15 @@ def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch
 
 @pytest.mark.parametrize(
     ("table", "rule"),
-    [("cutoff_hz = -5000.0", "cutoff_hz must be"), ("cutoff_hz = 5000.0\norder = 0", "order must")],
+    [
+        ("cutoff_hz = -5000.0", "cutoff_hz must be a finite number > 0"),
+        ("cutoff_hz = 3000.0\norder = 0", "order must"),
+        ("order = 2", "needs cutoff_hz"),
+        # the recordings are at 8 kHz: a roll-off above 4 kHz was never recorded
+        ("cutoff_hz = 1e6", r"cutoff_hz must lie between f0 \(146.8 Hz\) and half .* \(4000 Hz\)"),
+        ("cutoff_hz = 100.0", "cutoff_hz must lie between"),
+        (None, "must be a table"),
+    ],
 )
 def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypatch, table, rule):
     import playmap.diagnose.calibrate as cal
@@ -355,7 +484,10 @@ def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypat
 
     folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
     toml = folder / "instrument.toml"
-    toml.write_text(toml.read_text() + f"\n[sensor]\n{table}\n")
+    if table is None:  # a sensor key that is not a table
+        toml.write_text("sensor = 5\n" + toml.read_text())
+    else:
+        toml.write_text(toml.read_text() + f"\n[sensor]\n{table}\n")
 
     def boom(*args, **kwargs):
         raise AssertionError("simulated before validating the session")

@@ -67,8 +67,8 @@ def diagnose_command(
             "--folds",
             min=2,
             help="Cross-validation folds over the runs' gestures (each candidate is fitted "
-            "on all folds but one and scored on that one); 5 fits on 80 %% of the runs "
-            "instead of 67 %%, for about 1.6 x the search time.",
+            "on all folds but one and scored on that one); 5 fits on 80 % of the runs "
+            "instead of 67 %, for about 1.6 x the search time.",
         ),
     ] = 3,
     seed: Annotated[
@@ -82,6 +82,22 @@ def diagnose_command(
             help="Sample rate of the model's simulations, Hz (default: the recordings' rate "
             "doubled up to at least 80 kHz; every bow position needs a bow-bridge round trip "
             "of 4 samples).",
+            show_default=False,
+        ),
+    ] = None,
+    f0_hz: Annotated[
+        Optional[float],  # noqa: UP045
+        typer.Option(
+            "--f0-hz",
+            help="Session without f0_hz in instrument.toml: nominal open-string fundamental, Hz.",
+            show_default=False,
+        ),
+    ] = None,
+    z0_kg_s: Annotated[
+        Optional[float],  # noqa: UP045
+        typer.Option(
+            "--z0-kg-s",
+            help="Session without z0_kg_s in instrument.toml: string impedance Z0, kg/s.",
             show_default=False,
         ),
     ] = None,
@@ -109,6 +125,8 @@ def diagnose_command(
         folds=folds,
         budget=budget,
         sample_rate_hz=model_rate_hz,
+        f0_hz=f0_hz,
+        z0_kg_s=z0_kg_s,
     )
     draw_diagnosis(result)
     typer.echo(

@@ -29,7 +29,14 @@ from playmap.diagnose.calibrate import (
     simulate_waveform,
     through_sensor,
 )
-from playmap.diagnose.report import METRIC, Report, RunRecord, Trace, write_report
+from playmap.diagnose.report import (
+    METRIC,
+    Report,
+    RunRecord,
+    Trace,
+    check_output_paths,
+    write_report,
+)
 from playmap.diagnose.residual import (
     COMPONENTS,
     FeatureConfig,
@@ -123,6 +130,10 @@ def _stage_bar(
 #: effects than one at the recordings' 44.1 kHz (``docs/design/residual-metric.md``, "The
 #: model finer than the recordings").
 MIN_MODEL_RATE_HZ = 80000.0
+#: The highest model rate, Hz (``simulation.sample_rate_hz``'s limit).
+MAX_MODEL_RATE_HZ = 2e6
+#: Range of ``budget``, the optimisers' iteration scale (the CLI's ``--budget``).
+MIN_BUDGET, MAX_BUDGET = 0.05, 100.0
 
 
 def _model_rate(rates: list[float], betas: list[float], f0_hz: float) -> float:
@@ -137,16 +148,94 @@ def _model_rate(rates: list[float], betas: list[float], f0_hz: float) -> float:
 
 
 def _check_model_rate(rate_hz: float, betas: list[float], f0_hz: float) -> None:
-    """Refuse a model rate at which some bow position has a bow-bridge round trip under 4
-    samples (the kernel's minimum), before any work."""
+    """Refuse a model rate that is not a finite number up to the model's 2 MHz, or at which
+    some bow position has a bow-bridge round trip under 4 samples (the kernel's minimum),
+    before any work."""
+    if not (math.isfinite(rate_hz) and 0 < rate_hz <= MAX_MODEL_RATE_HZ):
+        raise InputError(
+            "sample_rate_hz (--model-rate-hz)",
+            f"must be a finite number > 0 and at most {MAX_MODEL_RATE_HZ:g} Hz, got {rate_hz:g}",
+        )
     beta_min = min(betas)
-    if not rate_hz > 0 or beta_min * rate_hz / f0_hz < MIN_BRIDGE_DELAY_SAMPLES:
+    if beta_min * rate_hz / f0_hz < MIN_BRIDGE_DELAY_SAMPLES:
         raise InputError(
             "sample_rate_hz (--model-rate-hz)",
             f"is {rate_hz:g} Hz; the session's smallest beta ({beta_min:g}) needs at least "
             f"{MIN_BRIDGE_DELAY_SAMPLES * f0_hz / beta_min:.0f} Hz (a bow-bridge round trip of "
             f"{MIN_BRIDGE_DELAY_SAMPLES:g} samples)",
         )
+
+
+def _check_options(folds: Any, seed: Any, budget: Any) -> None:
+    """Refuse bad ``folds``, ``seed`` and ``budget`` values before any work."""
+
+    def integer(v: Any) -> bool:
+        return isinstance(v, int | np.integer) and not isinstance(v, bool)
+
+    if not integer(folds) or folds < 2:
+        raise InputError("folds", f"must be an integer, 2 or more; got {folds!r}")
+    if not integer(seed) or seed < 0:
+        raise InputError("seed (--seed)", f"must be an integer >= 0; got {seed!r}")
+    number = isinstance(budget, int | float | np.number) and not isinstance(budget, bool)
+    if not (number and math.isfinite(budget) and MIN_BUDGET <= budget <= MAX_BUDGET):
+        raise InputError(
+            "budget (--budget)",
+            f"must be a finite number from {MIN_BUDGET:g} to {MAX_BUDGET:g}; got {budget!r}",
+        )
+
+
+def _session_files(session: Any) -> list[Path]:
+    """The files a session is read from (no output may overwrite one)."""
+    return [
+        session.path / "runs.csv",
+        session.path / "instrument.toml",
+        *(r.file for r in session.runs),
+    ]
+
+
+def _gesture_of(run: Any) -> GestureSpec:
+    """The gesture of a recorded run, over the recording's length."""
+    return GestureSpec(
+        force_n=run.force_n,
+        beta=run.beta,
+        bow_speed_m_s=run.bow_speed_m_s,
+        accel_m_s2=None if run.step_start else run.accel_m_s2,
+        duration_s=run.duration_s,
+    )
+
+
+def _model_of_runs(
+    session: Any, gestures: list[GestureSpec], string: dict[str, float], fs_model: float
+) -> Any:
+    """The nominal model at ``fs_model``, once every run's gesture is known to build into it:
+    a gesture the model cannot simulate (longer than it allows, a bow position it cannot
+    resolve) is refused before any work, naming the run, not scored as a failed run later."""
+    import dataclasses
+
+    from playmap.config import SimConfig, build
+
+    manifest = str(session.path / "runs.csv")
+    if fs_model > MAX_MODEL_RATE_HZ:
+        run = min(session.runs, key=lambda r: r.beta)
+        need = MIN_BRIDGE_DELAY_SAMPLES * session.f0_hz / run.beta
+        raise InputError(
+            manifest,
+            f"beta {run.beta:g} needs a model rate of {need:.3g} Hz (a bow-bridge round trip of "
+            f"{MIN_BRIDGE_DELAY_SAMPLES:g} samples); the model runs at most "
+            f"{MAX_MODEL_RATE_HZ:g} Hz",
+            f"row {run.row}, run {run.run_id!r}, column beta",
+        )
+    nominal = build(SimConfig, {"string": string, "simulation": {"sample_rate_hz": fs_model}})
+    for run, spec in zip(session.runs, gestures, strict=True):
+        try:
+            dataclasses.replace(nominal, gesture=spec.gesture())
+        except InputError as exc:
+            raise InputError(
+                manifest,
+                f"the model cannot simulate this run's gesture: {exc}",
+                f"row {run.row}, run {run.run_id!r}",
+            ) from None
+    return nominal
 
 
 def improved_sweep_toml(
@@ -192,15 +281,25 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     from playmap.errors import InputError
 
     table = session.instrument.get("sensor", {})
-    if rcfg.sensor_cutoff_hz is not None or not isinstance(table, dict) or not table:
-        return rcfg
     where = str(Path(session.path) / "instrument.toml")
+    if not isinstance(table, dict):
+        raise InputError(where, "[sensor] must be a table (cutoff_hz, order)")
+    if rcfg.sensor_cutoff_hz is not None or not table:
+        return rcfg
     cutoff = table.get("cutoff_hz")
     order = table.get("order", 2)
     if cutoff is None:
-        return rcfg
+        raise InputError(where, "[sensor] needs cutoff_hz (the -3 dB frequency, Hz)")
     if not _positive_number(cutoff):
         raise InputError(where, "[sensor] cutoff_hz must be a finite number > 0 (Hz)")
+    nyquist = min(r.signal_rate_hz for r in session.runs) / 2.0
+    if not session.f0_hz < cutoff < nyquist:
+        raise InputError(
+            where,
+            f"[sensor] cutoff_hz must lie between f0 ({session.f0_hz:g} Hz) and half the "
+            f"recordings' sample rate ({nyquist:g} Hz), got {cutoff:g}; leave [sensor] out for "
+            "a sensor flat over the recorded band",
+        )
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 8:
         raise InputError(where, "[sensor] order must be an integer from 1 to 8")
     return dataclasses.replace(rcfg, sensor_cutoff_hz=float(cutoff), sensor_order=order)
@@ -251,6 +350,8 @@ def diagnose(
     features: FeatureConfig | None = None,
     residual: ResidualConfig | None = None,
     budget: float = 1.0,
+    f0_hz: float | None = None,
+    z0_kg_s: float | None = None,
 ) -> Report:
     """Diagnose a recorded-run session: which candidate effect explains the residual?
 
@@ -276,7 +377,9 @@ def diagnose(
     sample_rate_hz : model sample rate, Hz (default: the recordings' rate doubled up to at
         least 80 kHz, see :func:`_model_rate`).
     features, residual : feature and residual settings.
-    budget : scales the optimisers' iteration counts (1 = default).
+    budget : scales the optimisers' iteration counts (1 = default; 0.05 to 100).
+    f0_hz, z0_kg_s : nominal open-string fundamental (Hz) and impedance (kg/s) for a session
+        whose ``instrument.toml`` does not give them (the file's values take precedence).
 
     Returns
     -------
@@ -285,7 +388,6 @@ def diagnose(
         :func:`playmap.plot.diagnosis.draw_diagnosis`.
     """
     from playmap.classify.regimes import classify
-    from playmap.config import SimConfig, build
     from playmap.io.session import read_session
 
     t_start = time.perf_counter()
@@ -300,29 +402,37 @@ def diagnose(
         return time.perf_counter()
 
     show = progress and (sys.stderr.isatty() if bars is None else bars)
-    if isinstance(folds, bool) or not isinstance(folds, int) or folds < 2:
-        raise InputError("folds", f"must be an integer, 2 or more; got {folds!r}")
+    _check_options(folds, seed, budget)
     fcfg = features or FeatureConfig()
     rcfg = residual or ResidualConfig()
-    session = read_session(session_path)  # refuses a bad session before any work
+    # refuses a bad session before any work
+    session = read_session(session_path, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
     rcfg = _with_known_sensor(rcfg, session)
     string = _nominal_string(session)
     report_path = Path(report_path)
+    check_output_paths(report_path, out_config, _session_files(session))
     n = len(session.runs)
+    if n < 2:
+        raise InputError(
+            str(session.path / "runs.csv"),
+            f"diagnose needs at least 2 runs (candidates are scored on runs held out of their "
+            f"fit); the session has {n}",
+        )
     if sample_rate_hz is not None:
         _check_model_rate(sample_rate_hz, [r.beta for r in session.runs], session.f0_hz)
+    gestures = [_gesture_of(r) for r in session.runs]
+    rates = [r.signal_rate_hz for r in session.runs]
+    fs_model = sample_rate_hz or _model_rate(rates, [g.beta for g in gestures], session.f0_hz)
+    nominal = _model_of_runs(session, gestures, string, fs_model)
     say(f"[1/7] read {n} runs from {session.path}")
 
     # 1. classify the recorded runs and extract their features
     t0 = time.perf_counter()
-    gestures: list[GestureSpec] = []
     measured = []
     measured_regimes: list[str] = []
-    rates: list[float] = []
     with _stage_bar(show, "classify", n, "runs") as bar:
         for r in session.runs:
             x, fs = r.load_signal()
-            rates.append(fs)
             cls = classify(
                 x,
                 fs,
@@ -333,15 +443,6 @@ def diagnose(
             )
             measured_regimes.append(cls.regime.name)
             measured.append(extract_features(x, fs, session.f0_hz, r.beta, r.force_n, fcfg))
-            gestures.append(
-                GestureSpec(
-                    force_n=r.force_n,
-                    beta=r.beta,
-                    bow_speed_m_s=r.bow_speed_m_s,
-                    accel_m_s2=None if r.step_start else r.accel_m_s2,
-                    duration_s=x.size / fs,
-                )
-            )
             bar.update(1)
     t0 = lap("classify", t0)
     counts = {k: measured_regimes.count(k) for k in sorted(set(measured_regimes))}
@@ -353,8 +454,6 @@ def diagnose(
             f"({floor.pairs} pairs of {floor.gestures} gestures, the recordings' own floor)"
         )
 
-    fs_model = sample_rate_hz or _model_rate(rates, [g.beta for g in gestures], session.f0_hz)
-    nominal = build(SimConfig, {"string": string, "simulation": {"sample_rate_hz": fs_model}})
     # takes of one gesture share a fold (make_folds)
     rng_folds = make_folds([g.fold_key() for g in gestures], folds, seed)
     popsize = 6

@@ -6,11 +6,14 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from playmap.errors import InputError
 
 __all__ = ["METRIC", "Report", "RunRecord", "Trace", "figure_paths", "write_report"]
 
@@ -277,6 +280,41 @@ def figure_paths(report_path: str | Path) -> dict[str, Path]:
         "figure_regimes": Path(f"{stem}-regimes.png"),
         "figure_residuals": Path(f"{stem}-residuals.png"),
     }
+
+
+def check_output_paths(
+    report_path: str | Path, out_config: str | Path | None, inputs: Iterable[Path]
+) -> None:
+    """Refuse, before any work, outputs that would clash: the report, its Markdown summary,
+    its figures and ``out_config`` must be distinct files, none of them an existing folder,
+    below a file, or one of the session's ``inputs`` (manifest, instrument file, signals).
+    """
+    report = Path(report_path)
+    named: dict[str, tuple[str, Path]] = {
+        "report": ("report (--report)", report),
+        "summary": ("report (--report)", report.with_suffix(".md")),
+        **{k: ("report (--report)", v) for k, v in figure_paths(report).items()},
+    }
+    if out_config is not None:
+        named["config"] = ("out_config (--out-config)", Path(out_config))
+    protected = {q.resolve() for q in inputs}
+    seen: dict[Path, str] = {}
+    for what, (source, path) in named.items():
+        resolved = path.resolve()
+        if resolved.is_dir():
+            raise InputError(source, f"{what} path {str(path)!r} is an existing folder")
+        parent = next((a for a in resolved.parents if a.exists()), None)
+        if parent is not None and not parent.is_dir():
+            raise InputError(source, f"{what} path {str(path)!r} lies below a file, {parent}")
+        if resolved in protected:
+            raise InputError(source, f"{what} path {str(path)!r} would overwrite a session file")
+        if resolved in seen:
+            raise InputError(
+                source,
+                f"{what} and {seen[resolved]} would both be written to {str(path)!r} "
+                "(the summary and figures are named after the report: give it a .json name)",
+            )
+        seen[resolved] = what
 
 
 def write_report(report: Report, report_path: str | Path) -> dict[str, Path]:
