@@ -103,6 +103,18 @@ def test_npy_signals_take_the_rate_from_set_value(tmp_path: Path):
     assert math.isnan(runs["F1_beta0.1"].accel_m_s2)
 
 
+def test_captured_values_are_written_without_rounding(tmp_path: Path):
+    src = tmp_path / "raw"
+    src.mkdir()
+    np.save(src / "F0.123456789_sr1234567.npy", np.zeros(70_000))
+    out = tmp_path / "s"
+    import_runs(
+        src, "F{force_n}_sr{sample_rate_hz}.npy", out, set_values={"bow_speed_m_s": 0.1, **FIXED}
+    )
+    run = by_id(out)["F0.123456789_sr1234567"]
+    assert run.sample_rate_hz == 1234567.0 and run.force_n == 0.123456789
+
+
 @pytest.mark.parametrize(
     ("pattern", "message"),
     [
@@ -180,7 +192,7 @@ def test_cli_writes_the_session(mdw: Path, tmp_path: Path):
                 "--set-value",
                 "bow_speed_m_s=0.1",
             ],
-            "beta must be 0 < beta < 0.5",
+            "--set-value beta: beta must be 0 < beta < 0.5",
         ),
         (
             ["--pattern", MDW_PATTERN, "--set-value", "force_n=1", "--set-value", "beta=0.1"],
@@ -225,3 +237,23 @@ def test_bad_signal_found_at_import_names_the_file(mdw: Path, tmp_path: Path):
         import_runs(mdw, MDW_PATTERN, out, set_values=FIXED, scale_in_name=10)
     assert info.value.source.endswith("Fb_20_a_20.wav")
     assert not out.exists()
+
+
+def test_a_bad_value_read_from_a_name_names_that_file(mdw: Path, tmp_path: Path):
+    bad = mdw / "model_A_1" / "2024-03-01" / "Fb_12_a_0.wav"
+    write_wav(bad, synthetic_helmholtz(98.0, FS, 0.08) / 3.0, FS)
+    out = tmp_path / "session"
+    result = run_cli(
+        mdw,
+        "--out",
+        out,
+        "--pattern",
+        MDW_PATTERN,
+        "--set-value",
+        "beta=0.0899",
+        "--set-value",
+        "bow_speed_m_s=0.1",
+    )
+    assert result.exit_code == 2, result.output
+    assert str(bad) in result.output and "value read from the name by --pattern" in result.output
+    assert "accel_m_s2 must be > 0" in result.output and not out.exists()

@@ -163,9 +163,21 @@ MANIFEST_ERRORS = [
         "column force_n",
     ),
     (
+        "b,signals/b.wav,1.0",
+        "b,signals/b.wav,1_0",
+        "force_n must be a number, got '1_0'",
+        "column force_n",
+    ),
+    (
         "b,signals/b.wav,1.0,0.12,0.2,",
         "b,signals/b.wav,1.0,0.12,0.2,-1",
-        "accel_m_s2 must be >= 0",
+        "accel_m_s2 must be > 0 (leave the cell empty for a step start)",
+        "column accel_m_s2",
+    ),
+    (
+        "b,signals/b.wav,1.0,0.12,0.2,",
+        "b,signals/b.wav,1.0,0.12,0.2,0",
+        "accel_m_s2 must be > 0 (leave the cell empty for a step start)",
         "column accel_m_s2",
     ),
     (
@@ -279,3 +291,31 @@ def test_check_signals_can_be_skipped(session: Path):
     assert runs[0].n_samples == 0
     with pytest.raises(InputError, match="cannot decode"):
         runs[0].load_signal()
+
+
+def test_a_scale_that_overflows_the_signal_is_refused(tmp_path: Path):
+    big = np.full(int(FS * DUR), 2.0)
+    runs = [{"run_id": "a"}, {"run_id": "b", "format": "npy", "scale": 1e308, "samples": big}]
+    folder = write_session(tmp_path, runs, sample_rate_hz=FS, duration_s=DUR)
+    with pytest.raises(InputError, match=r"times scale 1e\+308 overflow") as info:
+        read_session(folder)
+    assert info.value.location.startswith("runs.csv row 2")
+
+
+def test_instrument_toml_that_is_a_folder_is_refused(session: Path):
+    (session / "instrument.toml").unlink()
+    (session / "instrument.toml").mkdir()
+    with pytest.raises(InputError, match=r"instrument\.toml: must be a file"):
+        read_session(session)
+
+
+def test_a_sample_rate_too_low_for_f0_is_refused_naming_the_run(tmp_path: Path):
+    from playmap.classify import classify
+
+    # 1 kHz: 6.8 samples per period of the cello D, below the classifier's 8
+    folder = write_session(tmp_path, runs3()[:2], sample_rate_hz=1000.0, duration_s=0.1)
+    with pytest.raises(InputError, match=r"gives 6.8 samples per period of f0 = 146.8 Hz") as info:
+        read_session(folder)
+    assert info.value.location == "runs.csv row 1, run 'a'"
+    with pytest.raises(ValueError, match="a period must span at least 8 samples"):
+        classify(np.zeros(500), 1000.0, 146.8)

@@ -44,6 +44,10 @@ COORDINATES: dict[str, tuple[str, str, str]] = {
     "bow_speed": ("m s-1", "bow speed reached and held", "gesture.bow_speed_m_s"),
 }
 
+#: Fewest samples per period of f0 that a bridge-force record may have to be classified: below
+#: it the drop filter and the period correlation have nothing to work with.
+MIN_SAMPLES_PER_PERIOD = 8
+
 #: Manifest column (Python name) -> store coordinate name, for recorded-run stores.
 MANIFEST_TO_STORE = {
     "force_n": "force",
@@ -78,12 +82,41 @@ VARIABLES: dict[str, tuple[str, str, str]] = {
 }
 
 
+#: Unit suffix of a config field name -> UDUNITS string (longest suffix first).
+UNIT_SUFFIXES: tuple[tuple[str, str], ...] = (
+    ("_j_k_per_n", "J K-1 N-1"),
+    ("_m_s2", "m s-2"),
+    ("_kg_s", "kg s-1"),
+    ("_n_m", "N m-1"),
+    ("_m_s", "m s-1"),
+    ("_hz", "Hz"),
+    ("_kg", "kg"),
+    ("_s", "s"),
+    ("_n", "N"),
+    ("_m", "m"),
+    ("_k", "K"),
+)
+#: Fields whose name a suffix would misread: Celsius temperatures (a ``_c`` suffix would also
+#: catch ``exp_c``, a coefficient) and the static friction coefficient ``mu_s`` (not seconds).
+FIELD_UNITS = {"ambient_c": "degC", "t_soften_c": "degC", "mu_s": "1"}
+
+
+def units_of(config_path: str) -> str:
+    """Units of a config value from its field name's suffix (``string.z0_kg_s``: ``kg s-1``);
+    ``1`` for a name without one (a ratio, a coefficient)."""
+    field = config_path.rsplit(".", 1)[-1]
+    if field in FIELD_UNITS:
+        return FIELD_UNITS[field]
+    return next((units for suffix, units in UNIT_SUFFIXES if field.endswith(suffix)), "1")
+
+
 def coordinate_attrs(name: str) -> dict[str, str]:
-    """``units`` and ``long_name`` of a sweep coordinate; dotted config paths get generic ones."""
+    """``units`` and ``long_name`` of a sweep coordinate; a dotted config path gets its units
+    from its field name's suffix (:func:`units_of`)."""
     if name in COORDINATES:
         units, long_name, _ = COORDINATES[name]
         return {"units": units, "long_name": long_name}
-    return {"units": "1", "long_name": f"model parameter {name}", "config_path": name}
+    return {"units": units_of(name), "long_name": f"model parameter {name}", "config_path": name}
 
 
 def variable_attrs(name: str) -> dict[str, Any]:

@@ -111,7 +111,7 @@ def pairwise_sum(a: np.ndarray) -> float:
 def correlation(x: np.ndarray, lag: int, length: int) -> float:
     """Correlation of the last ``length`` samples of ``x`` with the same stretch ``lag``
     samples earlier (means removed); NaN if ``lag < 1``, ``x`` is too short or flat."""
-    if lag < 1 or x.size < lag + 8:
+    if lag < 1 or length < 2 or x.size < lag + 8:
         return np.nan
     length = min(length, x.size - lag)
     end = x.size

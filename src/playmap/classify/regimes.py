@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from playmap.classify.slips import detect_drops, slips_from_stuck
-from playmap.schema import Regime
+from playmap.schema import MIN_SAMPLES_PER_PERIOD, Regime
 
 if TYPE_CHECKING:  # pragma: no cover
     from playmap.simulate import Run
@@ -304,6 +304,14 @@ def drop_window_s(f0_hz: float, beta: float | None, config: ClassifierConfig) ->
     return max(w_s, config.drop_window_min_s)
 
 
+def _check_resolution(sample_rate_hz: float, f0_hz: float) -> None:
+    if not (sample_rate_hz > 0 and f0_hz > 0 and sample_rate_hz / f0_hz >= MIN_SAMPLES_PER_PERIOD):
+        raise ValueError(
+            f"sample rate {sample_rate_hz:g} Hz and f0 {f0_hz:g} Hz: a period must span at "
+            f"least {MIN_SAMPLES_PER_PERIOD} samples"
+        )
+
+
 def classify(
     bridge_force: np.ndarray,
     sample_rate_hz: float,
@@ -325,7 +333,14 @@ def classify(
         (kg/s); with all three the drop is reported relative to 2 Z0 v_b / beta (in newtons:
         the signal is then taken to be in newtons).
     config : thresholds; default :class:`ClassifierConfig`.
+
+    Raises
+    ------
+    ValueError
+        If a period of ``f0_hz`` spans fewer samples than
+        :data:`playmap.schema.MIN_SAMPLES_PER_PERIOD`.
     """
+    _check_resolution(sample_rate_hz, f0_hz)
     cfg = ClassifierConfig() if config is None else config
     x = np.asarray(bridge_force, dtype=np.float64)
     helmholtz_drop = math.nan

@@ -19,10 +19,20 @@ if TYPE_CHECKING:
     from playmap.simulate import Run
 
 
+#: Attribute that marks a ``.zarr`` written by ``playmap simulate`` (the only kind of folder
+#: that ``--overwrite`` replaces).
+OUTPUT_ATTR = "playmap_output"
+
+
 def _dataset(run: Run, classification: Mapping[str, Any]) -> Any:
+    from playmap.schema import Regime
+
     ds = run.to_dataset()
+    ds.attrs[OUTPUT_ATTR] = "simulate"
     for key, value in classification.items():
         ds.attrs[f"classification_{key}"] = value
+    if "regime" in classification:  # the code, decoded, for readers without playmap
+        ds.attrs["classification_regime_name"] = Regime(int(classification["regime"])).name
     return ds
 
 
@@ -48,18 +58,42 @@ WRITERS: dict[str, Callable[[Run, Path, Mapping[str, Any]], None]] = {
 }
 
 
-def check_output_path(path: str | Path) -> Path:
-    """Refuse an unknown suffix or a missing parent folder before any work is done."""
+def _written_by_simulate(folder: Path) -> bool:
+    import json
+
+    try:
+        attrs = json.loads((folder / ".zattrs").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return False
+    return isinstance(attrs, dict) and attrs.get(OUTPUT_ATTR) == "simulate"
+
+
+def check_output_path(path: str | Path, *, overwrite: bool = False) -> Path:
+    """Refuse, before any work is done, an unknown suffix, a missing parent folder, or an
+    existing path: without ``overwrite`` any of them; with it, a folder that is not a
+    ``.zarr`` written by ``playmap simulate`` (a sweep store or anything else is never
+    replaced)."""
     p = Path(path)
-    if p.suffix not in WRITERS:
+    if p.suffix.lower() not in WRITERS:
         raise InputError("--out", f"unknown suffix {p.suffix!r}; use {', '.join(WRITERS)}")
-    if not p.parent.exists():
+    if not p.parent.is_dir():
         raise InputError("--out", f"folder {str(p.parent)!r} does not exist")
+    if p.exists() or p.is_symlink():
+        if not overwrite:
+            raise InputError("--out", f"{str(p)!r} exists; pass --overwrite to replace it")
+        if p.is_dir() and not _written_by_simulate(p):
+            raise InputError(
+                "--out", f"{str(p)!r} is a folder that playmap simulate did not write; not replaced"
+            )
+        if p.is_dir() != (p.suffix.lower() == ".zarr"):
+            raise InputError("--out", f"{str(p)!r} exists as another kind of file; not replaced")
     return p
 
 
-def write_run(run: Run, path: str | Path, classification: Mapping[str, Any]) -> Path:
-    """Write one run to ``path`` by its suffix."""
-    p = check_output_path(path)
-    WRITERS[p.suffix](run, p, classification)
+def write_run(
+    run: Run, path: str | Path, classification: Mapping[str, Any], *, overwrite: bool = False
+) -> Path:
+    """Write one run to ``path`` by its suffix (see :func:`check_output_path`)."""
+    p = check_output_path(path, overwrite=overwrite)
+    WRITERS[p.suffix.lower()](run, p, classification)
     return p

@@ -170,7 +170,9 @@ def parse_set_values(items: Sequence[str]) -> dict[str, str]:
 
 
 def _format(value: float) -> str:
-    return repr(float(value)) if not float(value).is_integer() else f"{value:g}"
+    """A manifest cell that reads back as exactly ``value`` (whole numbers without ``.0``)."""
+    v = float(value)
+    return str(int(v)) if v.is_integer() and abs(v) < 1e15 else repr(v)
 
 
 def import_runs(
@@ -260,14 +262,34 @@ def import_runs(
     try:
         manifest = _write(dest, matches, compiled, fixed, copy, f0_hz, z0_kg_s)
         session_io.read_manifest(dest)
-    except BaseException:
+    except BaseException as exc:
         if created:
             shutil.rmtree(dest, ignore_errors=True)
         else:
             for child in dest.iterdir():
                 shutil.rmtree(child) if child.is_dir() else child.unlink()
+        if isinstance(exc, InputError) and exc.source == str(dest / session_io.MANIFEST):
+            raise _from_inputs(exc, src, matches, fixed) from None
         raise
     return manifest
+
+
+def _from_inputs(
+    exc: InputError,
+    src: Path,
+    matches: Sequence[tuple[str, Path, dict[str, float]]],
+    fixed: Mapping[str, str],
+) -> InputError:
+    """A bad cell of the manifest just written (and removed), told by where its value came
+    from: a ``--set-value``, or the signal file whose name the pattern read it from."""
+    found = re.match(r"row (\d+) \(line \d+\), column (\w+)", exc.location or "")
+    if found is None:
+        return exc
+    row, column = int(found[1]), found[2]
+    if column in fixed:
+        return InputError(f"--set-value {column}", exc.rule)
+    relative = matches[row - 1][0]
+    return InputError(str(src / relative), exc.rule, "value read from the name by --pattern")
 
 
 def _write(

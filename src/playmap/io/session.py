@@ -27,7 +27,7 @@ else:  # pragma: no cover
 
 from playmap.errors import InputError
 from playmap.io import signals
-from playmap.schema import MANIFEST_TO_STORE
+from playmap.schema import MANIFEST_TO_STORE, MIN_SAMPLES_PER_PERIOD
 
 MANIFEST = "runs.csv"
 INSTRUMENT = "instrument.toml"
@@ -152,7 +152,7 @@ class Session:
 # --------------------------------------------------------------------------------------------
 def _number(text: str, *, source: str, where: str, column: str, rule: str, ok: Any) -> float:
     try:
-        value = float(text)
+        value = signals.parse_number(text)
     except ValueError:
         raise InputError(
             source, f"{column} must be a number, got {text[:40]!r}", f"{where}, column {column}"
@@ -170,7 +170,7 @@ _RULES: dict[str, tuple[str, Any]] = {
     "force_n": ("must be > 0", lambda v: v > 0),
     "beta": ("must be 0 < beta < 0.5", lambda v: 0 < v < 0.5),
     "bow_speed_m_s": ("must be > 0", lambda v: v > 0),
-    "accel_m_s2": ("must be >= 0", lambda v: v >= 0),
+    "accel_m_s2": ("must be > 0 (leave the cell empty for a step start)", lambda v: v > 0),
     "scale": ("must be non-zero", lambda v: v != 0),
     "sample_rate_hz": ("must be > 0", lambda v: v > 0),
 }
@@ -355,7 +355,7 @@ def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[Reco
         first_row[run.run_id] = row
         if check_signals:
             try:
-                info = signals.check_signal(run.file, run.sample_rate_hz)
+                info = signals.check_signal(run.file, run.sample_rate_hz, scale=run.scale)
             except InputError as exc:
                 raise InputError(
                     exc.source,
@@ -382,6 +382,8 @@ def read_instrument(path: str | Path) -> dict[str, Any]:
     toml = p if p.suffix == ".toml" else p / INSTRUMENT
     if not toml.exists():
         return {}
+    if not toml.is_file():
+        raise InputError(str(toml), "must be a file (TOML)")
     try:
         return tomllib.loads(toml.read_text(encoding="utf-8"))
     except UnicodeDecodeError:
@@ -450,4 +452,14 @@ def read_session(
     f0 = _instrument_value(instrument, toml, "f0_hz", f0_hz, "f0_hz (--f0-hz)")
     z0 = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "z0_kg_s (--z0-kg-s)")
     runs = read_manifest(folder)
+    for run in runs:
+        per_period = run.signal_rate_hz / f0
+        if per_period < MIN_SAMPLES_PER_PERIOD:
+            raise InputError(
+                str(run.file),
+                f"sample rate {run.signal_rate_hz:g} Hz gives {per_period:.2g} samples per "
+                f"period of f0 = {f0:g} Hz; classifying needs at least "
+                f"{MIN_SAMPLES_PER_PERIOD}",
+                f"{MANIFEST} row {run.row}, run {run.run_id!r}",
+            )
     return Session(path=folder, runs=runs, f0_hz=f0, z0_kg_s=z0, instrument=instrument)

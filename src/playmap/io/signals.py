@@ -142,6 +142,14 @@ def _read_npy(path: Path, sample_rate_hz: float | None) -> tuple[np.ndarray, flo
     return data.astype(np.float64), rate_hz
 
 
+def parse_number(text: str) -> float:
+    """A number cell of a CSV file: what ``float`` reads, less Python's digit-group
+    underscores (``1_0`` is no number in a CSV, so no other tool reads it as 10)."""
+    if "_" in text:
+        raise ValueError(f"not a number: {text!r}")
+    return float(text)
+
+
 def _read_csv(path: Path, sample_rate_hz: float | None) -> tuple[np.ndarray, float]:
     rate_hz = _require_rate(path, sample_rate_hz)
     try:
@@ -154,7 +162,7 @@ def _read_csv(path: Path, sample_rate_hz: float | None) -> tuple[np.ndarray, flo
         if not cell:
             continue
         try:
-            values.append(float(cell))
+            values.append(parse_number(cell))
         except ValueError:
             raise InputError(
                 str(path), f"must hold one number per line, got {cell[:40]!r}", f"line {number}"
@@ -225,9 +233,21 @@ def decode(path: str | Path, sample_rate_hz: float | None = None) -> tuple[np.nd
     return samples, rate_hz
 
 
-def check_signal(path: str | Path, sample_rate_hz: float | None = None) -> SignalInfo:
-    """Validate a signal file as :func:`decode` does and return its length and rate only."""
+def check_signal(
+    path: str | Path, sample_rate_hz: float | None = None, *, scale: float = 1.0
+) -> SignalInfo:
+    """Validate a signal file as :func:`decode` does, and that its samples times ``scale``
+    stay finite, and return its length and rate only."""
     samples, rate_hz = decode(path, sample_rate_hz)
+    peak = float(np.max(np.abs(samples)))
+    with np.errstate(over="ignore"):
+        scaled_peak = peak * abs(scale)
+    if not math.isfinite(scaled_peak):
+        raise InputError(
+            str(path),
+            f"samples times scale {scale:g} overflow (largest sample {peak:g}); "
+            "scale must keep the signal finite",
+        )
     return SignalInfo(n_samples=int(samples.size), sample_rate_hz=rate_hz)
 
 
