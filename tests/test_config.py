@@ -91,6 +91,9 @@ def test_set_dotted_axis_name() -> None:
         ("simulation.early_stop_periods=5", "simulation.early_stop_periods"),
         ("simulation.early_stop_periods=15.5", "simulation.early_stop_periods"),
         ("simulation.early_stop_periods=true", "simulation.early_stop_periods"),
+        # 1.5 periods of the cello D: shorter than the classifier's steady window
+        ("gesture.duration_s=0.01", "gesture.duration_s: must span at least 10 periods"),
+        ("grid.gesture.force_n.values=[1.0]", "grid.gesture.force_n: sweeps gesture.force_n, as"),
     ],
 )
 def test_errors_name_the_dotted_key(sweep_file: Path, override: str, key: str) -> None:
@@ -184,3 +187,35 @@ def test_a_q_outside_what_the_loss_model_allows_names_both_bounds() -> None:
     assert "164.8" in text and "1517" in text  # 500 x 659.3/2000 and 500 x 2000/659.3
     # the bound moves with the string: the cello D accepts 120
     assert load_config(overrides=["string.q_ref=120"]).string.reference_q == 120.0
+
+
+def test_a_friction_table_file_is_read_beside_the_config_and_becomes_the_config(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    folder = tmp_path / "study"
+    folder.mkdir()
+    (folder / "fr.csv").write_text("0,0.8\n0.05,0.5\n0.5,0.3\n")
+    config = folder / "sweep.toml"
+    config.write_text(SWEEP + '\n[friction]\nlaw = "tabulated"\ntable_csv = "fr.csv"\n')
+    monkeypatch.chdir(tmp_path)  # the path is the config file's, not the working directory's
+    cfg = load_sweep_config(config)
+    assert cfg.sim.friction.table_dv_m_s == (0.0, 0.05, 0.5)
+    assert cfg.sim.friction.table_mu == (0.8, 0.5, 0.3) and cfg.sim.friction.table_csv == ""
+    # the hash follows the curve, and the resolved TOML reproduces it without the file
+    (folder / "fr.csv").write_text("0,0.8\n0.05,0.45\n0.5,0.3\n")
+    assert load_sweep_config(config).sha256() != cfg.sha256()
+    (folder / "fr.csv").unlink()
+    again = tmp_path / "again.toml"
+    again.write_text(cfg.to_toml())
+    assert load_sweep_config(again).sha256() == cfg.sha256()
+    # a --set path is the user's, relative to the working directory
+    (tmp_path / "mine.csv").write_text("0,0.9\n1,0.2\n")
+    cfg = load_sweep_config(again, ['friction.table_csv="mine.csv"'])
+    assert cfg.sim.friction.table_mu == (0.9, 0.2)
+
+
+def test_an_acceleration_with_a_step_start_is_refused() -> None:
+    guettler = Path(__file__).resolve().parents[1] / "configs" / "guettler-cello-d.toml"
+    with pytest.raises(InputError, match=r"gesture.accel_m_s2.*a step start has no accel"):
+        load_sweep_config(guettler, ['gesture.speed_profile="step"'])
+    assert load_config(overrides=['gesture.speed_profile="step"']).gesture.accel_m_s2 is None

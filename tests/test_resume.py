@@ -86,6 +86,9 @@ def test_interrupted_sweep_resumes_to_the_same_store(tmp_path: Path) -> None:
         sweep(SMOKE, part, overrides=GRID, workers=0, cell_fn=interrupting_toy_cell)
     assert done_cells(part) == 9
     assert not xr.open_zarr(part)["done"].values.ravel()[9:].any()
+    # a notebook opening the interrupted store reads what is on disk
+    attrs = xr.open_zarr(part).attrs
+    assert (attrs["cells_done"], attrs["cells_total"], attrs["complete"]) == (9, 18, False)
     # what a writer killed between zarr's temporary write and its rename leaves behind
     stray = part / "regime" / "0.4f1c2d9e8b7a6f5e4d3c2b1a0f9e8d7c.partial"
     stray.write_bytes(b"half a chunk")

@@ -6,6 +6,7 @@ folder on sys.path, which spawned workers inherit). ``test_resume.py`` imports t
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import math
@@ -96,6 +97,22 @@ def test_serial_sweep_writes_every_cell_in_place(tmp_path: Path) -> None:
     assert ds.attrs["string_z0_kg_s"] == cfg.sim.string.impedance_kg_s
 
 
+def test_a_swept_config_value_carries_its_units(tmp_path: Path) -> None:
+    out = tmp_path / "z.zarr"
+    sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.string.z0_kg_s.values=[0.5]"])
+    assert xr.open_zarr(out)["string.z0_kg_s"].attrs["units"] == "kg s-1"
+    expected = {
+        "gesture.duration_s": "s",
+        "string.q_ref_hz": "Hz",
+        "effects.torsion.damping_kg_s": "kg s-1",
+        "effects.bow_hair_compliance.stiffness_n_m": "N m-1",
+        "friction.thermal.ambient_c": "degC",
+        "friction.exp_c": "1",  # a coefficient, not a temperature
+        "friction.mu_s": "1",
+    }
+    assert {k: schema.coordinate_attrs(k)["units"] for k in expected} == expected
+
+
 def test_three_dimensional_sweep_with_a_dotted_parameter(tmp_path: Path) -> None:
     out = tmp_path / "s3.zarr"
     extra = ["grid.friction.mu_s.values=[0.6, 0.7, 0.9, 1.0]", "sweep.chunk_cells=8"]
@@ -165,6 +182,20 @@ def test_different_config_is_refused_unless_overwrite(tmp_path: Path) -> None:
         sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.force.num=2"])
     sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.force.num=2"], overwrite=True)
     assert xr.open_zarr(out)["regime"].shape == (2, 3)
+
+
+def test_the_same_axes_in_another_order_do_not_resume_into_a_store(tmp_path: Path) -> None:
+    text = SMOKE.read_text()
+    force = text[text.index("[grid.force]") : text.index("[grid.beta]")]
+    swapped = tmp_path / "swapped.toml"
+    swapped.write_text(text.replace(force, "") + "\n" + force)
+    assert load_sweep_config(swapped).axes[0].name == "beta"
+    out = tmp_path / "s.zarr"
+    sweep(SMOKE, out, workers=0, cell_fn=toy_cell)
+    # its cells would land transposed: (force, beta) against (beta, force)
+    with pytest.raises(InputError, match="different configuration"):
+        sweep(swapped, out, workers=0, cell_fn=toy_cell)
+    assert xr.open_zarr(out)["regime"].dims == ("force", "beta")
 
 
 def test_bad_sources_are_input_errors(tmp_path: Path) -> None:
@@ -370,6 +401,30 @@ def test_a_refused_store_stops_the_work_handed_out_first(tmp_path: Path) -> None
     assert (folder / "a.txt").read_text() == "keep"
 
 
+def _square(x: int) -> int:
+    return x * x
+
+
+def test_a_swallowed_ctrl_c_stops_map_unordered_at_the_next_task() -> None:
+    import signal
+
+    # as at a terminal (a CI runner's background job starts with SIGINT ignored)
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        with executor.interrupt_guard():
+            handler = signal.getsignal(signal.SIGINT)
+            results = executor.map_unordered(_square, range(5), None)
+            assert next(results) == 0
+            with contextlib.suppress(KeyboardInterrupt):  # as a callback whose errors are ignored
+                handler(signal.SIGINT, None)
+            with pytest.raises(KeyboardInterrupt):
+                next(results)
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+        assert list(executor.map_unordered(_square, range(3), None)) == [0, 1, 4]  # cleared
+    finally:
+        signal.signal(signal.SIGINT, outer)
+
+
 def test_map_unordered_raises_a_task_error() -> None:
     with pytest.raises(ZeroDivisionError):
         list(executor.map_unordered(lambda x: 1 / x, [1, 0, 2], None))
@@ -496,6 +551,33 @@ def test_session_sweep_layout_and_resume(tmp_path: Path) -> None:
     # a changed recording is another configuration
     signal_file = session / "signals" / "c.npy"
     np.save(signal_file, np.load(signal_file) * 1.01)
+    with pytest.raises(InputError, match="different configuration"):
+        run_sweep(session, out, workers=0)
+
+
+def test_a_session_store_keeps_unknown_columns_and_instrument_keys_as_metadata(
+    tmp_path: Path,
+) -> None:
+    import json
+
+    from playmap.testing import write_session
+
+    runs = [{"run_id": "a", "take": "t1", "bow": "pernambuco"}, {"run_id": "b", "take": "t2"}]
+    instrument = {"string": {"f0_hz": 146.8, "z0_kg_s": 0.55, "maker": "Jacobs"}}
+    session = write_session(tmp_path, runs, duration_s=0.2, instrument=instrument)
+    (session / "instrument.toml").write_text(
+        (session / "instrument.toml").read_text() + "\n[room]\nrecorded = 2026-12-01\nrh = nan\n"
+    )
+    out = tmp_path / "runs.zarr"
+    run_sweep(session, out, workers=0)
+    meta = json.loads(xr.open_zarr(out).attrs["session_json"])
+    assert meta["runs"][0]["metadata"] == {"take": "t1", "bow": "pernambuco"}
+    assert meta["runs"][1]["metadata"] == {"take": "t2", "bow": ""}
+    assert meta["instrument"]["string"]["maker"] == "Jacobs"
+    assert meta["instrument"]["room"] == {"recorded": "2026-12-01", "rh": None}
+    # the store's metadata must not go stale: an edited note is another session
+    text = (session / "runs.csv").read_text()
+    (session / "runs.csv").write_text(text.replace("pernambuco", "carbon"))
     with pytest.raises(InputError, match="different configuration"):
         run_sweep(session, out, workers=0)
 

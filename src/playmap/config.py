@@ -71,6 +71,9 @@ HEAT_MODELS = ("lumped", "diffusion")
 # Minimum bow-bridge-bow round trip, in samples (beta fs / f0): the fractional-delay reader
 # and the loss filter need this much room. Below it the sample rate is too low for that beta.
 MIN_BRIDGE_DELAY_SAMPLES = 4.0
+#: Shortest gesture, in periods of f0: the classifier's steady window
+#: (:attr:`playmap.classify.ClassifierConfig.steady_periods`, 10 by default).
+MIN_DURATION_PERIODS = 10
 
 
 def _require(ok: bool, key: str, rule: str) -> None:
@@ -286,7 +289,9 @@ class FrictionConfig:
       ``mu = exp_a1 e^(-|dv|/exp_v1) + exp_a2 e^(-|dv|/exp_v2) + exp_c`` (physics.md §2.1 [S]).
     - ``tabulated``: ``mu(|dv|)`` from ``table_dv_m_s``/``table_mu`` or a two-column CSV
       ``table_csv`` (no header: dv in m/s, mu), monotone (PCHIP) interpolated; held constant
-      beyond the last point. The thesis's "reconstructed" curve goes here.
+      beyond the last point. The thesis's "reconstructed" curve goes here. A CSV is read once,
+      into ``table_dv_m_s``/``table_mu`` (``table_csv`` is then empty), so the resolved config
+      and its hash hold the curve itself; in a config file its path is relative to the file.
     - ``thermal``: temperature-dependent plastic law, parameters in ``[friction.thermal]``.
     """
 
@@ -332,13 +337,19 @@ class FrictionConfig:
                 "must be strictly increasing",
             )
             _require(all(m > 0 for m in mu), "friction.table_mu", "values must be > 0")
+            if self.table_csv:
+                # the curve itself, not its file, is the config: the hash covers the values and
+                # a store's config_toml reproduces the run without the file
+                object.__setattr__(self, "table_dv_m_s", dv)
+                object.__setattr__(self, "table_mu", mu)
+                object.__setattr__(self, "table_csv", "")
         self.thermal.validate("friction.thermal")
 
     def table(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
         """The tabulated curve ``(dv_m_s, mu)``, from the CSV file if one is named."""
         if not self.table_csv:
             return tuple(map(float, self.table_dv_m_s)), tuple(map(float, self.table_mu))
-        path = Path(self.table_csv)
+        path = Path(self.table_csv).expanduser()
         try:
             rows = [ln.split(",") for ln in path.read_text().splitlines() if ln.strip()]
             pairs = [(float(r[0]), float(r[1])) for r in rows]
@@ -420,6 +431,13 @@ class GestureConfig:
         )
         if self.speed_profile == "constant_accel":
             _require(self.accel_m_s2 is not None, "gesture.accel_m_s2", "needed for constant_accel")
+        if self.speed_profile == "step":  # it would be ignored: a swept accel would be no axis
+            _require(
+                self.accel_m_s2 is None,
+                "gesture.accel_m_s2",
+                "a step start has no acceleration: leave accel_m_s2 out, or set speed_profile "
+                '"auto" or "constant_accel"',
+            )
         if self.speed_profile == "exponential":
             _require(
                 self.accel_m_s2 is not None or self.speed_time_constant_s is not None,
@@ -649,6 +667,14 @@ class SimConfig:
             "gesture.duration_s",
             "duration x sample rate exceeds 5e7 samples",
         )
+        periods = self.gesture.duration_s * f0
+        _require(
+            periods >= MIN_DURATION_PERIODS,
+            "gesture.duration_s",
+            f"must span at least {MIN_DURATION_PERIODS} periods of f0 (the classifier judges the "
+            f"steady state on the last {MIN_DURATION_PERIODS}): {periods:.3g} periods is "
+            f"{self.gesture.duration_s:g} s, at least {MIN_DURATION_PERIODS / f0:.3g} s is needed",
+        )
 
     # -- conveniences -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -718,7 +744,10 @@ class SweepConfig:
         return dumps_toml(self.to_dict())
 
     def sha256(self) -> str:
-        return sha256_of(self.to_dict())
+        """Content hash of the resolved config, every axis value and the axes' order (the
+        store's dimension order: a sweep of the same axes in another order lays its cells out
+        otherwise, so it must not resume into the same store)."""
+        return sha256_of({"sweep": self.to_dict(), "axis_order": [a.name for a in self.axes]})
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -985,9 +1014,20 @@ def sim_from_mapping(data: Mapping[str, Any]) -> SimConfig:
     return build(SimConfig, body)
 
 
+def _paths_relative_to(data: dict[str, Any], path: str | Path) -> None:
+    """Make the file paths a config file names (``friction.table_csv``) relative to the file's
+    folder, not to the working directory (``--set`` values applied later stay as given)."""
+    friction = data.get("friction")
+    table = friction.get("table_csv") if isinstance(friction, dict) else None
+    if isinstance(table, str) and table and not Path(table).expanduser().is_absolute():
+        friction["table_csv"] = str(Path(path).parent / table)  # type: ignore[index]
+
+
 def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> SimConfig:
     """Load a single-run config (TOML file, or defaults when ``path`` is None) with overrides."""
     data = read_toml(path) if path is not None else {}
+    if path is not None:
+        _paths_relative_to(data, path)
     apply_overrides(data, overrides)
     return _with_file(path, sim_from_mapping, data)  # type: ignore[no-any-return]
 
@@ -998,6 +1038,13 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     grid = data.get("grid", {})
     _require(isinstance(grid, Mapping) and len(grid) > 0, "grid", "a sweep needs [grid.<name>]")
     axes = tuple(_axis_from_table(name, table, sim) for name, table in grid.items())
+    for i, a in enumerate(axes):
+        for b in axes[:i]:
+            if b.path == a.path:
+                raise InputError(
+                    f"grid.{a.name}",
+                    f"sweeps {a.path}, as grid.{b.name} does: one axis per parameter",
+                )
     cells = math.prod(len(a.values) for a in axes)
     _require(
         cells <= MAX_GRID_CELLS,
@@ -1010,6 +1057,7 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
 def load_sweep_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
     """Load a sweep config file with ``--set`` overrides applied first."""
     data = read_toml(path)
+    _paths_relative_to(data, path)
     apply_overrides(data, overrides)
     return _with_file(path, sweep_from_mapping, data)  # type: ignore[no-any-return]
 

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from playmap.config import Axis, SimConfig, SweepConfig, sha256_of
+from playmap.config import Axis, SimConfig, SweepConfig
 from playmap.errors import InputError
 
 
@@ -142,11 +142,9 @@ class SweepGrid:
         return self.to_sweep_config().to_dict()
 
     def sha256(self) -> str:
-        """Stable content hash: canonical JSON of the resolved base config and every axis value.
-
-        Equal to :meth:`playmap.config.SweepConfig.sha256` of the same sweep.
-        """
-        return sha256_of(self.to_dict())
+        """Stable content hash of the resolved base config, every axis value and the axes'
+        order: :meth:`playmap.config.SweepConfig.sha256` of the same sweep."""
+        return self.to_sweep_config().sha256()
 
     def fixed_parameters(self) -> dict[str, Any]:
         """Every config value that is not swept, by dotted path (``None`` values omitted)."""

@@ -540,6 +540,13 @@ def _drive(
                         sizer.observe(result)
                         _absorb(store, buffers, result)
                         bar.update(len(result.flats))
+                except BaseException:
+                    # interrupted or failed: the counts and the consolidated metadata that a
+                    # notebook reads must say what is on disk (a resume rewrites them)
+                    if store is not None:
+                        with contextlib.suppress(Exception):
+                            store.finalize()
+                    raise
                 finally:
                     results.close()  # type: ignore[attr-defined]
         finally:
@@ -699,8 +706,9 @@ def _file_sha256(path: Any) -> str | None:
 
 
 def session_description(session: Any) -> dict[str, Any]:
-    """What the hash of a session store covers: every run's manifest values and signal file
-    content (sha256), and the nominal f0 and Z0."""
+    """What the hash of a session store covers: every run's manifest values (unknown columns
+    too, as ``metadata``) and signal file content (sha256), the nominal f0 and Z0, and
+    ``instrument.toml`` as parsed."""
     root = Path(getattr(session, "path", "."))
     runs = []
     for run in session.runs:
@@ -720,12 +728,32 @@ def session_description(session: Any) -> dict[str, Any]:
             except ValueError:
                 entry["file"] = Path(file).name
             entry["file_sha256"] = _file_sha256(file)
+        metadata = getattr(run, "metadata", None)
+        if metadata:  # the manifest's unknown columns, kept as metadata
+            entry["metadata"] = {str(k): str(v) for k, v in metadata.items()}
         runs.append(entry)
-    return {
+    description = {
         "f0_hz": float(session.f0_hz),
         "z0_kg_s": float(session.z0_kg_s),
         "runs": runs,
     }
+    instrument = getattr(session, "instrument", None)
+    if instrument:  # instrument.toml as parsed, unknown keys included
+        description["instrument"] = _json_plain(instrument)
+    return description
+
+
+def _json_plain(value: Any) -> Any:
+    """``value`` (parsed TOML) as plain JSON: non-finite floats None, dates and times text."""
+    if isinstance(value, dict):
+        return {str(k): _json_plain(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_plain(v) for v in value]
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    return str(value)
 
 
 def session_template(session: Any) -> Any:

@@ -28,12 +28,13 @@ IDLE_NOTICE: tuple[float, str] = (
 
 
 def warm() -> None:
-    """Import what a cell needs and simulate and classify a 10 ms run (kernels loaded)."""
+    """Import what a cell needs and simulate and classify a 70 ms run (kernels loaded; the
+    shortest the config allows: 10 periods of the default cello D)."""
     from playmap.classify.regimes import classify_run
     from playmap.config import load_config
     from playmap.simulate import simulate
 
-    classify_run(simulate(load_config(overrides=["gesture.duration_s=0.01"]), record="bridge"))
+    classify_run(simulate(load_config(overrides=["gesture.duration_s=0.07"]), record="bridge"))
 
 
 def _warm_quietly() -> None:
