@@ -24,6 +24,7 @@ def test_simulate_writes_zarr_and_prints_the_regime(tmp_path):
     ds = xr.open_zarr(out)
     assert ds.bridge_force.attrs["units"] == "N"
     assert ds.attrs["classification_regime"] == 1
+    assert ds.attrs["classification_regime_name"] == "helmholtz"
     assert ds.sizes["time"] > 0
 
 
@@ -60,6 +61,39 @@ def test_bad_input_is_one_line_exit_2_and_nothing_written(tmp_path, args, culpri
     assert (out / "keep.txt").read_text() == "precious"
 
 
+def test_an_existing_output_is_refused_before_any_work_and_replaced_only_when_asked(tmp_path):
+    import numpy as np
+
+    precious = tmp_path / "precious.zarr"
+    precious.mkdir()
+    (precious / "notes.txt").write_text("data")
+    done = tmp_path / "run.wav"
+    assert _sim("--out", str(done), "--force-n", "1.2").exit_code == 0
+    before = done.read_bytes()
+    for out, extra, rule in [
+        (precious, [], "exists; pass --overwrite"),
+        (done, [], "exists; pass --overwrite"),
+        (precious, ["--overwrite"], "playmap simulate did not write; not replaced"),
+    ]:
+        result = _sim("--out", str(out), "--force-n", "0.5", *extra)
+        lines = [ln for ln in result.output.splitlines() if ln.strip()]
+        assert result.exit_code == 2 and len(lines) == 1 and rule in lines[0], result.output
+    assert (precious / "notes.txt").read_text() == "data" and done.read_bytes() == before
+    # --overwrite replaces a file, and a .zarr that playmap simulate wrote
+    assert _sim("--out", str(done), "--force-n", "0.5", "--overwrite").exit_code == 0
+    assert done.read_bytes() != before
+    store = tmp_path / "run.zarr"
+    assert _sim("--out", str(store), "--force-n", "1.2").exit_code == 0
+    first = xr.open_zarr(store).bridge_force.values
+    assert _sim("--out", str(store), "--force-n", "0.5", "--overwrite").exit_code == 0
+    assert not np.array_equal(xr.open_zarr(store).bridge_force.values, first)
+
+
+def test_the_output_suffix_is_read_in_any_case(tmp_path):
+    assert _sim("--out", str(tmp_path / "run.WAV"), "--force-n", "1.2").exit_code == 0
+    assert wavfile.read(tmp_path / "run.WAV")[0] == 88200
+
+
 def test_unknown_output_suffix_is_refused(tmp_path):
     result = runner.invoke(app, ["simulate", "--out", str(tmp_path / "run.mp3")])
     assert result.exit_code == 2
@@ -87,3 +121,25 @@ def test_a_slow_first_run_says_it_is_compiling(tmp_path, monkeypatch):
     assert result.output.count("compiling the kernels") == 1
     assert "1/1 runs" in result.output
     assert "regime: helmholtz" in result.output.splitlines()[-1]
+
+
+@pytest.mark.parametrize(
+    ("args", "culprit"),
+    [
+        (["sweep", "--workers", "abc", "x.toml", "--out", "y.zarr"], "'--workers'"),
+        (["simulate", "--force-n", "abc", "--out", "a.zarr"], "'--force-n'"),
+        (["sweep", "--bogus"], "--bogus"),
+        (["simulate"], "'--out'"),
+        (["nosuch"], "'nosuch'"),
+    ],
+)
+def test_usage_errors_of_the_installed_command_are_one_line_exit_2(tmp_path, args, culprit):
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-m", "playmap", *args]
+    out = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    assert out.returncode == 2 and out.stdout == ""
+    lines = out.stderr.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("playmap: error: ") and culprit in lines[0]
+    assert not list(tmp_path.iterdir())  # nothing written

@@ -1,5 +1,5 @@
 """``python -m playmap`` runs the command line."""
 
-from playmap.cli import app
+from playmap.cli import run
 
-app()
+run()

@@ -26,6 +26,58 @@ T = TypeVar("T")
 R = TypeVar("R")
 
 
+#: Set by :func:`interrupt_guard`'s SIGINT handler; cleared when the guard ends.
+_INTERRUPTED = threading.Event()
+
+
+@contextlib.contextmanager
+def interrupt_guard() -> Iterator[None]:
+    """Make Ctrl-C stop the work even where another library swallows it.
+
+    Python raises KeyboardInterrupt in whatever code the main thread runs. When that is a
+    callback whose exceptions are ignored (distributed's garbage-collection hook, whose
+    scheduler runs in this process for a local cluster), the interrupt is lost and the work
+    goes on. The handler installed here also records it, and :func:`map_unordered` raises it
+    again at the next finished task. A no-op off the main thread, or where SIGINT is not
+    Python's default handler (ignored in a background job, or an application's own).
+    """
+    import signal
+
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.getsignal(signal.SIGINT)
+    if previous is not signal.default_int_handler:
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        _INTERRUPTED.set()
+        raise KeyboardInterrupt
+
+    unraisable = sys.unraisablehook
+
+    def quiet_unraisable(info: Any) -> None:
+        # the swallowed interrupt (recorded above), and what it leaves broken in callbacks
+        # on the way out, print no "Exception ignored" tracebacks: the user asked to stop
+        if not (_INTERRUPTED.is_set() or isinstance(info.exc_value, KeyboardInterrupt)):
+            unraisable(info)
+
+    signal.signal(signal.SIGINT, handler)
+    sys.unraisablehook = quiet_unraisable
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+        sys.unraisablehook = unraisable
+        _INTERRUPTED.clear()
+
+
+def _raise_if_interrupted() -> None:
+    if _INTERRUPTED.is_set():
+        raise KeyboardInterrupt
+
+
 def default_workers() -> int:
     """Number of worker processes of a local cluster: the CPU cores this process may use."""
     try:
@@ -57,7 +109,14 @@ def open_client(
     from distributed import Client, LocalCluster
 
     if scheduler:
-        client = Client(scheduler)
+        try:
+            client = Client(scheduler)
+        except (OSError, ValueError) as exc:  # unreachable (TimeoutError) or malformed address
+            from playmap.errors import InputError
+
+            raise InputError(
+                "scheduler (--scheduler)", f"cannot connect to {scheduler!r}: {exc}"
+            ) from None
         try:
             yield client
         finally:
@@ -182,6 +241,7 @@ def map_unordered(
             top_up()
             yield None  # type: ignore[misc]  # primed: the first tasks are in flight
             for fut in pending:
+                _raise_if_interrupted()  # a Ctrl-C that was swallowed meanwhile
                 result = fut.result()
                 fut.release()
                 top_up()
@@ -203,6 +263,7 @@ def _map_serial(
     fn: Callable[[T], R], batches: Iterable[T], progress: Callable[[R], None] | None
 ) -> Iterator[R]:
     for batch in batches:
+        _raise_if_interrupted()
         result = fn(batch)
         if progress is not None:
             progress(result)

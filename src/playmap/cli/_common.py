@@ -33,8 +33,11 @@ def handle_errors(fn: F) -> F:
 
     @functools.wraps(fn)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
+        from playmap.executor import interrupt_guard
+
         try:
-            return fn(*args, **kwargs)
+            with interrupt_guard():
+                return fn(*args, **kwargs)
         except typer.Exit:
             raise
         except InputError as exc:

@@ -25,6 +25,9 @@ def simulate_command(
     accel_m_s2: float | None = typer.Option(
         None, "--accel-m-s2", help="Bow acceleration from rest, m/s^2 (default: step start)."
     ),
+    overwrite: bool = typer.Option(
+        False, "--overwrite", help="Replace an existing --out file (or a .zarr it wrote)."
+    ),
 ) -> None:
     """Simulate one bowing gesture, write its waveforms, print its classification."""
     from playmap.classify.regimes import classify_run
@@ -44,7 +47,7 @@ def simulate_command(
         if value is not None:
             overrides.append(f"{key}={value!r}")
     cfg = load_config(config, overrides)
-    check_output_path(out)
+    check_output_path(out, overwrite=overwrite)
     # a bar of one run: the first run on a machine compiles the kernels for a minute or more,
     # which the bar's notice says rather than leaving the terminal silent
     bar = ProgressBar(
@@ -57,7 +60,7 @@ def simulate_command(
     finally:
         bar.close()  # a run refused or failed leaves no notice pending
     info = result.as_dict()
-    write_run(run, out, info)
+    write_run(run, out, info, overwrite=overwrite)
     pre = result.pre_helmholtz_periods
     pre_text = (
         "never" if math.isnan(pre) else f"{pre:.1f} periods ({result.pre_helmholtz_s * 1e3:.1f} ms)"
