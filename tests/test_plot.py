@@ -374,3 +374,45 @@ def test_observed_lower_edge_recovers_a_beta_power_law():
     q, c = observed_lower_edge(ds.regime)
     assert abs(q + 2.0) < 0.1
     assert abs(np.exp(c) / 0.003 - 1.0) < 0.3
+
+
+def test_the_lower_edge_leaves_out_columns_where_the_map_does_not_show_it():
+    """Where Helmholtz motion reaches the map's lowest force, or the cells below it are not
+    computed yet, the edge lies lower than the map shows: such betas bound it, and are left
+    out of the fit."""
+    from playmap.plot import mask_undone
+    from playmap.plot.schelleng import observed_lower_edge
+    from playmap.schema import Regime
+    from playmap.testing import synthetic_result_dataset
+
+    forces = np.geomspace(0.3, 10, 60)  # F_min = 0.003 beta^-2 is below 0.3 N above beta 0.1
+    betas = np.geomspace(0.03, 0.2, 10)
+
+    def regimes(c):
+        inside = (c["force"] > 0.003 * c["beta"] ** -2.0) & (c["force"] < 3.0 / c["beta"])
+        return np.where(inside, Regime.helmholtz, Regime.double_slip)
+
+    ds = synthetic_result_dataset({"force": forces, "beta": betas}, regime=regimes)
+    q, _ = observed_lower_edge(ds.regime)
+    assert abs(q + 2.0) < 0.1
+    # an interrupted store: the lower cells of the first three columns not computed yet
+    done = np.ones(ds.regime.shape, dtype=bool)
+    done[:45, :3] = False  # up to 4.4 N, over the edge of those columns (1.4-3.3 N)
+    ds["done"] = (ds.regime.dims, done)
+    assert ds.regime.dims == ("force", "beta")
+    q, _ = observed_lower_edge(mask_undone(ds).regime)
+    assert abs(q + 2.0) < 0.1
+    assert observed_lower_edge(mask_undone(ds).regime.isel(beta=[0, 1, 2, 3])) is None
+
+
+def test_a_partial_store_says_so_in_the_title(tmp_path):
+    from playmap.plot import render
+    from playmap.testing import synthetic_result_dataset
+
+    ds = synthetic_result_dataset({"force": np.geomspace(0.01, 10, 6), "beta": [0.05, 0.1, 0.2]})
+    done = np.ones(ds.regime.shape, dtype=bool)
+    done[:2] = False
+    ds["done"] = (ds.regime.dims, done)
+    assert "partial store: 12 of 18 cells computed" in render(ds).get_suptitle()
+    ds["done"] = (ds.regime.dims, np.ones(ds.regime.shape, dtype=bool))
+    assert "partial" not in render(ds).get_suptitle()

@@ -120,6 +120,16 @@ def mask_undone(ds: xr.Dataset) -> xr.Dataset:
     return out
 
 
+def _partial_note(ds: xr.Dataset) -> str:
+    """A title line for a store not yet complete (an interrupted or running sweep)."""
+    if "done" not in ds.data_vars:
+        return ""
+    done = np.asarray(ds["done"].values, dtype=bool)
+    if done.all():
+        return ""
+    return f"\npartial store: {int(done.sum())} of {done.size} cells computed (blank: not yet)"
+
+
 def _guettler_var(ds: xr.Dataset) -> str | None:
     from playmap.plot.guettler import guettler_quantity
 
@@ -258,9 +268,11 @@ def render(ds: xr.Dataset, source: str = "store") -> Any:
 
     diagram = choose_diagram(ds, source)
     palette = style.regime_palette(ds["regime"].attrs, source)
+    partial = _partial_note(ds)
     ds = mask_undone(ds)
     params = schelleng.store_params(ds)
     panels, note = _panel_values(ds, diagram.panel)
+    note += partial
     fig = style.new_figure(len(panels), height_in=2.2 if diagram.kind == "strip" else 4.2)
     axes = fig.subplots(1, len(panels), squeeze=False, sharey=True)[0]
     present: set[int] = set()

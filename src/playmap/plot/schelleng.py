@@ -243,15 +243,21 @@ def draw_schelleng(
 def observed_lower_edge(regime: xr.DataArray) -> tuple[float, float] | None:
     """Least-squares fit ``ln F = c + q ln beta`` of the lowest Helmholtz force per beta.
 
-    Only betas with at least two Helmholtz cells count; ``None`` with fewer than three such
+    Only betas with at least two Helmholtz cells count, and only where the edge was seen: the
+    cell just below the lowest Helmholtz one was computed and is not Helmholtz (a column whose
+    Helmholtz motion reaches the map's lowest force, or whose cells below are missing in an
+    interrupted store, only bounds the edge from above). ``None`` with fewer than three such
     betas. Returns ``(q, c)``.
     """
-    helm = (regime == Regime.helmholtz).transpose("beta", "force")
+    codes = np.asarray(regime.transpose("beta", "force").values, dtype=float)
     forces = np.asarray(regime["force"].values, dtype=float)
     xs, ys = [], []
-    for b, row in zip(np.asarray(regime["beta"].values, dtype=float), helm.values, strict=True):
-        idx = np.flatnonzero(row)
-        if idx.size >= 2:
+    for b, row in zip(np.asarray(regime["beta"].values, dtype=float), codes, strict=True):
+        idx = np.flatnonzero(row == Regime.helmholtz)
+        if idx.size < 2 or idx[0] == 0:
+            continue
+        below = row[idx[0] - 1]
+        if np.isfinite(below) and below != Regime.failed:
             xs.append(np.log(b))
             ys.append(np.log(forces[idx[0]]))
     if len(xs) < 3:
