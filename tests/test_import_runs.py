@@ -243,17 +243,8 @@ def test_a_bad_value_read_from_a_name_names_that_file(mdw: Path, tmp_path: Path)
     bad = mdw / "model_A_1" / "2024-03-01" / "Fb_12_a_0.wav"
     write_wav(bad, synthetic_helmholtz(98.0, FS, 0.08) / 3.0, FS)
     out = tmp_path / "session"
-    result = run_cli(
-        mdw,
-        "--out",
-        out,
-        "--pattern",
-        MDW_PATTERN,
-        "--set-value",
-        "beta=0.0899",
-        "--set-value",
-        "bow_speed_m_s=0.1",
-    )
-    assert result.exit_code == 2, result.output
-    assert str(bad) in result.output and "value read from the name by --pattern" in result.output
-    assert "accel_m_s2 must be > 0" in result.output and not out.exists()
+    with pytest.raises(InputError, match="accel_m_s2 must be > 0") as info:
+        import_runs(mdw, MDW_PATTERN, out, set_values=FIXED)
+    assert info.value.source == str(bad)
+    assert info.value.location == "value read from the name by --pattern"
+    assert not out.exists()

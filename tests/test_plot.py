@@ -356,21 +356,26 @@ def test_panels_over_a_friction_parameter_use_its_value_for_the_lines():
     assert r"\mu_s" not in fig.get_suptitle()
 
 
+def _wedge_map(forces: np.ndarray, f_max_c: float):
+    """A Schelleng map over 10 betas (0.03-0.2) whose Helmholtz wedge lies between
+    F = 0.003 beta^-2 and F = f_max_c / beta, double slip elsewhere."""
+    from playmap.schema import Regime
+    from playmap.testing import synthetic_result_dataset
+
+    def regimes(c):
+        inside = (c["force"] > 0.003 * c["beta"] ** -2.0) & (c["force"] < f_max_c / c["beta"])
+        return np.where(inside, Regime.helmholtz, Regime.double_slip)
+
+    coords = {"force": forces, "beta": np.geomspace(0.03, 0.2, 10)}
+    return synthetic_result_dataset(coords, regime=regimes)
+
+
 def test_observed_lower_edge_recovers_a_beta_power_law():
     """The dotted lower-edge line of the Schelleng plot is a fit: on a map whose Helmholtz
     region starts at F = 0.003 beta^-2 it finds that exponent."""
     from playmap.plot.schelleng import observed_lower_edge
-    from playmap.schema import Regime
-    from playmap.testing import synthetic_result_dataset
 
-    forces = np.geomspace(0.01, 10, 60)
-    betas = np.geomspace(0.03, 0.2, 10)
-
-    def regimes(c):
-        inside = (c["force"] > 0.003 * c["beta"] ** -2.0) & (c["force"] < 0.3 / c["beta"])
-        return np.where(inside, Regime.helmholtz, Regime.double_slip)
-
-    ds = synthetic_result_dataset({"force": forces, "beta": betas}, regime=regimes)
+    ds = _wedge_map(np.geomspace(0.01, 10, 60), f_max_c=0.3)
     q, c = observed_lower_edge(ds.regime)
     assert abs(q + 2.0) < 0.1
     assert abs(np.exp(c) / 0.003 - 1.0) < 0.3
@@ -382,17 +387,9 @@ def test_the_lower_edge_leaves_out_columns_where_the_map_does_not_show_it():
     out of the fit."""
     from playmap.plot import mask_undone
     from playmap.plot.schelleng import observed_lower_edge
-    from playmap.schema import Regime
-    from playmap.testing import synthetic_result_dataset
 
-    forces = np.geomspace(0.3, 10, 60)  # F_min = 0.003 beta^-2 is below 0.3 N above beta 0.1
-    betas = np.geomspace(0.03, 0.2, 10)
-
-    def regimes(c):
-        inside = (c["force"] > 0.003 * c["beta"] ** -2.0) & (c["force"] < 3.0 / c["beta"])
-        return np.where(inside, Regime.helmholtz, Regime.double_slip)
-
-    ds = synthetic_result_dataset({"force": forces, "beta": betas}, regime=regimes)
+    # F_min = 0.003 beta^-2 is below the map's 0.3 N above beta 0.1
+    ds = _wedge_map(np.geomspace(0.3, 10, 60), f_max_c=3.0)
     q, _ = observed_lower_edge(ds.regime)
     assert abs(q + 2.0) < 0.1
     # an interrupted store: the lower cells of the first three columns not computed yet

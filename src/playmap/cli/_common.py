@@ -24,6 +24,24 @@ SchedulerOption = Annotated[
     ),
 ]
 
+#: ``--f0-hz`` and ``--z0-kg-s``, shared by the commands that read a recorded-run session.
+F0Option = Annotated[
+    Optional[float],  # noqa: UP045
+    typer.Option(
+        "--f0-hz",
+        help="Session without f0_hz in instrument.toml: nominal open-string fundamental, Hz.",
+        show_default=False,
+    ),
+]
+Z0Option = Annotated[
+    Optional[float],  # noqa: UP045
+    typer.Option(
+        "--z0-kg-s",
+        help="Session without z0_kg_s in instrument.toml: string impedance Z0, kg/s.",
+        show_default=False,
+    ),
+]
+
 #: Set by the global ``--traceback`` flag.
 STATE = {"traceback": False, "quiet": False}
 

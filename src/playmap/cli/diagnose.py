@@ -7,7 +7,14 @@ from typing import Annotated, Optional
 
 import typer
 
-from playmap.cli._common import STATE, SchedulerOption, handle_errors, progress_enabled
+from playmap.cli._common import (
+    STATE,
+    F0Option,
+    SchedulerOption,
+    Z0Option,
+    handle_errors,
+    progress_enabled,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -85,22 +92,8 @@ def diagnose_command(
             show_default=False,
         ),
     ] = None,
-    f0_hz: Annotated[
-        Optional[float],  # noqa: UP045
-        typer.Option(
-            "--f0-hz",
-            help="Session without f0_hz in instrument.toml: nominal open-string fundamental, Hz.",
-            show_default=False,
-        ),
-    ] = None,
-    z0_kg_s: Annotated[
-        Optional[float],  # noqa: UP045
-        typer.Option(
-            "--z0-kg-s",
-            help="Session without z0_kg_s in instrument.toml: string impedance Z0, kg/s.",
-            show_default=False,
-        ),
-    ] = None,
+    f0_hz: F0Option = None,
+    z0_kg_s: Z0Option = None,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
 ) -> None:
     """Which missing physical effect explains a recorded session? Calibrate, search, report.

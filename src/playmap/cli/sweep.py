@@ -7,7 +7,13 @@ from typing import Annotated, Optional
 
 import typer
 
-from playmap.cli._common import SchedulerOption, handle_errors, progress_enabled
+from playmap.cli._common import (
+    F0Option,
+    SchedulerOption,
+    Z0Option,
+    handle_errors,
+    progress_enabled,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -63,22 +69,8 @@ def sweep_command(
             "either way).",
         ),
     ] = False,
-    f0_hz: Annotated[
-        Optional[float],  # noqa: UP045
-        typer.Option(
-            "--f0-hz",
-            help="Session without instrument.toml: nominal open-string fundamental, Hz.",
-            show_default=False,
-        ),
-    ] = None,
-    z0_kg_s: Annotated[
-        Optional[float],  # noqa: UP045
-        typer.Option(
-            "--z0-kg-s",
-            help="Session without instrument.toml: string impedance Z0, kg/s.",
-            show_default=False,
-        ),
-    ] = None,
+    f0_hz: F0Option = None,
+    z0_kg_s: Z0Option = None,
 ) -> None:
     """Sweep a grid of bow gestures (or classify a session) into a zarr store.
 
