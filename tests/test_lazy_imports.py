@@ -29,3 +29,28 @@ def test_a_worker_cell_needs_no_scipy_optimize():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == ""
+
+
+def test_the_public_functions_stay_callable_whatever_was_imported_first():
+    """``simulate``, ``sweep``, ``classify`` and ``diagnose`` share their names with playmap's
+    submodules; once a submodule is imported, ``playmap.<name>`` is that module, and it must
+    still call as the function (README: ``from playmap import simulate, ... classify_run``)."""
+    code = (
+        "import inspect, playmap\n"
+        "from playmap import classify_run, load_config\n"  # imports playmap.classify
+        "import playmap.simulate, playmap.sweep, playmap.diagnose.calibrate\n"
+        "from playmap import classify, simulate, sweep, diagnose\n"
+        "run = simulate(load_config(overrides=['gesture.duration_s=0.2', 'gesture.force_n=1.2']))\n"
+        "c = classify(run.bridge_force_n, run.sample_rate_hz, run.f0_hz, beta=0.0899)\n"
+        "print(c.regime.name, classify_run(run).regime.name)\n"
+        "print(list(inspect.signature(playmap.classify).parameters)[:3])\n"
+        "print(callable(sweep), callable(diagnose), 'diagnose' in dir(playmap))\n"
+        # the module's own names stay reachable through the package attribute
+        "print(playmap.simulate.RECORD_MODES['bridge'], playmap.sweep.evaluate_cell.__name__)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    lines = out.stdout.splitlines()
+    assert lines[0] == "helmholtz helmholtz"
+    assert lines[1] == "['bridge_force', 'sample_rate_hz', 'f0_hz']"
+    assert lines[2] == "True True True"
+    assert lines[3] == "2 evaluate_cell"

@@ -11,6 +11,17 @@ from typing import Any
 
 __version__ = "0.1.0"
 
+#: Public functions that share their name with the submodule defining them. Python binds an
+#: imported submodule to the package's attribute of that name, so ``playmap.simulate`` is the
+#: module once anything has imported it; these names therefore always give the module, made
+#: callable as its function (:mod:`playmap._callable`), whatever was imported first.
+_CALLABLE_MODULES = {
+    "simulate": "playmap.simulate",
+    "classify": "playmap.classify",
+    "sweep": "playmap.sweep",
+    "diagnose": "playmap.diagnose",
+}
+
 _LAZY = {
     "simulate": ("playmap.simulate", "simulate"),
     "Run": ("playmap.simulate", "Run"),
@@ -32,6 +43,8 @@ __all__ = ["__version__", *_LAZY]
 
 
 def __getattr__(name: str) -> Any:
+    if name in _CALLABLE_MODULES:
+        return importlib.import_module(_CALLABLE_MODULES[name])
     try:
         module_name, attr = _LAZY[name]
     except KeyError:
@@ -39,3 +52,7 @@ def __getattr__(name: str) -> Any:
     value = getattr(importlib.import_module(module_name), attr)
     globals()[name] = value
     return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

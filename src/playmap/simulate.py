@@ -104,6 +104,8 @@ class Run:
                 self.hair_deflection_m,
                 {"units": "m", "long_name": "bow-hair deflection"},
             )
+        # a run simulated with record="bridge" holds no bow velocity, friction or stick state
+        data = {k: v for k, v in data.items() if len(v[1]) == self.n_samples}
         ds = xr.Dataset(
             data, coords={"time": ("time", self.time_s(), {"units": "s", "long_name": "time"})}
         )
@@ -189,14 +191,23 @@ def run_kernel(
     initial_nut_wave_m_s: np.ndarray | None = None,
     initial_torsional_nut_wave_m_s: np.ndarray | None = None,
 ) -> tuple[int, dict[str, np.ndarray]]:
-    """Allocate and run the kernel; returns ``(samples simulated, output arrays)``.
+    """Allocate and run the kernel; returns ``(samples simulated, output arrays)``, or a
+    negative status (``STATUS_NONFINITE``) where the state became non-finite.
 
     The seeds are as in :func:`kernel_arguments`.
     """
-    from playmap.kernels.msw import run_msw
+    from playmap.kernels.msw import STATUS_NONFINITE, run_msw
 
     args, out = kernel_arguments(inputs, initial_nut_wave_m_s, initial_torsional_nut_wave_m_s)
-    return int(run_msw(*args)), out
+    status = int(run_msw(*args))
+    # the loops test v and f; a contact temperature or hair deflection gone non-finite (an
+    # overflowing softening exponent) leaves them finite, with every stick test reading NaN
+    # as "stuck", so the state the effects add is tested here, once, off the inner loop
+    for name in ("temp", "hair"):
+        state = out[name]
+        if status > 0 and state.size and not np.isfinite(state[:status]).all():
+            return STATUS_NONFINITE, out
+    return status, out
 
 
 #: ``simulate``'s recording modes and the kernel's ``record`` codes for them (``ints`` slot
@@ -265,3 +276,9 @@ def simulate(config: SimConfig, *, record: str = "all") -> Run:
         force_n=inputs.bow_force_n[:n],
         n_samples=n,
     )
+
+
+# ``playmap.simulate`` may be this module or the function (see :mod:`playmap._callable`)
+from playmap._callable import make_callable  # noqa: E402
+
+make_callable(__name__, "simulate")

@@ -908,3 +908,9 @@ def sweep_session(
         overwrite=overwrite,
         progress=progress,
     )
+
+
+# ``playmap.sweep`` may be this module or the function (see :mod:`playmap._callable`)
+from playmap._callable import make_callable  # noqa: E402
+
+make_callable(__name__, "sweep")

@@ -27,3 +27,9 @@ __all__ = [
     "detect_drops",
     "slips_from_stuck",
 ]
+
+
+# ``playmap.classify`` may be this module or the function (see :mod:`playmap._callable`)
+from playmap._callable import make_callable
+
+make_callable(__name__, "classify")

@@ -706,3 +706,9 @@ def diagnose(
         report.paths["config"] = str(out)
     write_report(report, report_path)
     return report
+
+
+# ``playmap.diagnose`` may be this module or the function (see :mod:`playmap._callable`)
+from playmap._callable import make_callable  # noqa: E402
+
+make_callable(__name__, "diagnose")
