@@ -364,6 +364,16 @@ def test_config_is_frozen_and_validated() -> None:
         ClassifierConfig(local_threshold=0.0)
     with pytest.raises(ValueError, match="steady_periods"):
         ClassifierConfig(steady_periods=1)
+    for bad in (
+        {"steady_periods": 2.5},
+        {"period_tolerance": -1.0},
+        {"max_slips_per_pattern": 0},
+        {"max_pattern_periods": 0},
+        {"drop_window_beta": 0.0},
+        {"major_fraction": -1.0},
+    ):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            ClassifierConfig(**bad)
 
 
 def test_stricter_majority_changes_a_marginal_call() -> None:

@@ -122,12 +122,46 @@ class ClassifierConfig:
     min_stick_periods: float = 0.005
 
     def __post_init__(self) -> None:
-        if self.steady_periods < 2 or self.min_final_helmholtz_periods < 1:
-            raise ValueError("steady_periods must be >= 2 and min_final_helmholtz_periods >= 1")
-        for name in ("pattern_fraction", "scale_quantile", "local_threshold"):
+        counts = {
+            "steady_periods": 2,
+            "min_final_helmholtz_periods": 1,
+            "max_slips_per_pattern": 1,
+            "max_pattern_periods": 1,
+        }
+        for name, least in counts.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < least:
+                raise ValueError(f"{name} must be an integer >= {least}, got {value!r}")
+        fractions = (
+            "pattern_fraction",
+            "scale_quantile",
+            "local_threshold",
+            "period_tolerance",
+            "f0_search_tolerance",
+            "major_fraction",
+            "min_slip_fraction",
+        )
+        for name in fractions:
             value = getattr(self, name)
             if not 0.0 < value <= 1.0:
-                raise ValueError(f"{name} must be in (0, 1], got {value}")
+                raise ValueError(f"{name} must be in (0, 1], got {value!r}")
+        positive = (
+            "drop_window_periods",
+            "drop_window_min_s",
+            "drop_window_beta",
+            "local_window_periods",
+            "min_drop_snr",
+            "min_slip_periods",
+            "min_stick_periods",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0.0):
+                raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+        for name in ("min_drop_scale", "min_drop_ratio"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -305,11 +339,29 @@ def drop_window_s(f0_hz: float, beta: float | None, config: ClassifierConfig) ->
 
 
 def _check_resolution(sample_rate_hz: float, f0_hz: float) -> None:
-    if not (sample_rate_hz > 0 and f0_hz > 0 and sample_rate_hz / f0_hz >= MIN_SAMPLES_PER_PERIOD):
+    for name, value in (("sample_rate_hz", sample_rate_hz), ("f0_hz", f0_hz)):
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
+    if sample_rate_hz / f0_hz < MIN_SAMPLES_PER_PERIOD:
         raise ValueError(
             f"sample rate {sample_rate_hz:g} Hz and f0 {f0_hz:g} Hz: a period must span at "
             f"least {MIN_SAMPLES_PER_PERIOD} samples"
         )
+
+
+def _check_record(x: np.ndarray, name: str) -> None:
+    if x.ndim != 1:
+        raise ValueError(f"{name} must be 1-D, got shape {x.shape}")
+
+
+def _check_gesture(
+    beta: float | None, bow_speed_m_s: float | None = None, z0_kg_s: float | None = None
+) -> None:
+    if beta is not None and not (math.isfinite(beta) and 0.0 < beta < 0.5):
+        raise ValueError(f"beta must be 0 < beta < 0.5, got {beta!r}")
+    for name, value in (("bow_speed_m_s", bow_speed_m_s), ("z0_kg_s", z0_kg_s)):
+        if value is not None and not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
 
 
 def classify(
@@ -337,12 +389,34 @@ def classify(
     Raises
     ------
     ValueError
-        If a period of ``f0_hz`` spans fewer samples than
+        If ``bridge_force`` is not 1-D or holds NaN or infinite samples, a rate or a gesture
+        value is out of range, or a period of ``f0_hz`` spans fewer samples than
         :data:`playmap.schema.MIN_SAMPLES_PER_PERIOD`.
     """
     _check_resolution(sample_rate_hz, f0_hz)
-    cfg = ClassifierConfig() if config is None else config
+    _check_gesture(beta, bow_speed_m_s, z0_kg_s)
     x = np.asarray(bridge_force, dtype=np.float64)
+    _check_record(x, "bridge_force")
+    bad = ~np.isfinite(x)
+    if bad.any():  # a sensor dropout must not read as a regime
+        raise ValueError(
+            f"bridge_force has {int(bad.sum())} NaN or infinite samples (first at sample "
+            f"{int(np.argmax(bad))})"
+        )
+    return _classify_bridge(x, sample_rate_hz, f0_hz, bow_speed_m_s, beta, z0_kg_s, config)
+
+
+def _classify_bridge(
+    x: np.ndarray,
+    sample_rate_hz: float,
+    f0_hz: float,
+    bow_speed_m_s: float | None,
+    beta: float | None,
+    z0_kg_s: float | None,
+    config: ClassifierConfig | None,
+) -> Classification:
+    """:func:`classify` of a checked float64 record."""
+    cfg = ClassifierConfig() if config is None else config
     helmholtz_drop = math.nan
     if bow_speed_m_s is not None and beta is not None and z0_kg_s is not None:
         helmholtz_drop = 2.0 * z0_kg_s * bow_speed_m_s / beta
@@ -395,9 +469,19 @@ def classify_stick_slip(
     config : thresholds; default :class:`ClassifierConfig`.
 
     The periodicity score is that of the stick/slip state (as 0/1); the drop ratio is NaN.
+    ValueError for a record that is not 1-D, a ``slip_speed_m_s`` of another length, or a rate
+    or ``beta`` out of range.
     """
+    _check_resolution(sample_rate_hz, f0_hz)
+    _check_gesture(beta)
     cfg = ClassifierConfig() if config is None else config
     st = np.asarray(stuck, dtype=bool)
+    _check_record(st, "stuck")
+    if slip_speed_m_s is not None and np.shape(slip_speed_m_s) != st.shape:
+        raise ValueError(
+            f"slip_speed_m_s must have the shape of stuck {st.shape}, "
+            f"got {np.shape(slip_speed_m_s)}"
+        )
     slips = slips_from_stuck(
         st,
         sample_rate_hz,
@@ -428,6 +512,11 @@ def classify_run(
     """
     n = int(getattr(run, "n_samples", len(run.bridge_force_n)))
     if not from_bridge_force:
+        if len(run.stuck) < n:
+            raise ValueError(
+                "the run holds no stick/slip state (simulated with record='bridge'): "
+                "simulate with record='all', or classify from the bridge force"
+            )
         return classify_stick_slip(
             run.stuck[:n],
             run.sample_rate_hz,
@@ -437,14 +526,15 @@ def classify_run(
             config=config,
         )
     gesture: Any = run.config.gesture
-    return classify(
-        run.bridge_force_n[:n],
+    # a simulated record is finite (the kernel checks), 1-D and of a validated config
+    return _classify_bridge(
+        np.asarray(run.bridge_force_n[:n], dtype=np.float64),
         run.sample_rate_hz,
         run.f0_hz,
-        bow_speed_m_s=gesture.bow_speed_m_s,
-        beta=gesture.beta,
-        z0_kg_s=run.z0_kg_s,
-        config=config,
+        gesture.bow_speed_m_s,
+        gesture.beta,
+        run.z0_kg_s,
+        config,
     )
 
 

@@ -1,0 +1,57 @@
+"""The classifier's public functions refuse what they cannot judge, with a ValueError that
+says what is wrong, rather than a crash inside the compiled passes or a made-up regime."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from playmap import classify, classify_run, classify_stick_slip, load_config, simulate
+
+
+@pytest.fixture(scope="module")
+def run():
+    config = load_config(overrides=["gesture.duration_s=0.2", "gesture.force_n=1.2"])
+    return simulate(config, record="bridge")
+
+
+def test_a_dropout_in_the_record_is_refused_not_read_as_a_regime(run):
+    x = run.bridge_force_n.copy()
+    x[-1000] = np.nan
+    with pytest.raises(ValueError, match=r"1 NaN or infinite samples \(first at sample"):
+        classify(x, run.sample_rate_hz, run.f0_hz, beta=0.0899)
+
+
+@pytest.mark.parametrize(
+    ("args", "kwargs", "rule"),
+    [
+        ((88200.0, float("inf")), {}, "f0_hz must be a finite number > 0"),
+        ((0.0, 146.8), {}, "sample_rate_hz must be a finite number > 0"),
+        ((88200.0, 146.8), {"beta": 0.0}, "beta must be 0 < beta < 0.5"),
+        ((88200.0, 146.8), {"beta": 0.7}, "beta must be 0 < beta < 0.5"),
+        ((88200.0, 146.8), {"bow_speed_m_s": 0.0}, "bow_speed_m_s must be a finite number > 0"),
+        ((88200.0, 146.8), {"z0_kg_s": -0.5}, "z0_kg_s must be a finite number > 0"),
+    ],
+)
+def test_bad_rates_and_gesture_values_are_refused(run, args, kwargs, rule):
+    with pytest.raises(ValueError, match=rule):
+        classify(run.bridge_force_n, *args, **kwargs)
+
+
+def test_records_of_the_wrong_shape_are_refused(run):
+    with pytest.raises(ValueError, match=r"bridge_force must be 1-D, got shape \(1, "):
+        classify(run.bridge_force_n[None, :], run.sample_rate_hz, run.f0_hz)
+    stuck = np.zeros(1000, dtype=bool)
+    with pytest.raises(ValueError, match="stuck must be 1-D"):
+        classify_stick_slip(stuck.reshape(10, 100), 88200.0, 146.8)
+    with pytest.raises(ValueError, match="slip_speed_m_s must have the shape of stuck"):
+        classify_stick_slip(stuck, 88200.0, 146.8, slip_speed_m_s=np.zeros(999))
+    with pytest.raises(ValueError, match="sample_rate_hz must be a finite number > 0"):
+        classify_stick_slip(stuck, -1.0, 146.8)
+
+
+def test_a_bridge_only_run_says_it_has_no_stick_slip_state_and_still_makes_a_dataset(run):
+    with pytest.raises(ValueError, match="record='bridge'"):
+        classify_run(run, from_bridge_force=False)
+    ds = run.to_dataset()
+    assert "bridge_force" in ds and "stuck" not in ds and ds.sizes["time"] == run.n_samples
