@@ -210,8 +210,11 @@ def test_a_friction_table_file_is_read_beside_the_config_and_becomes_the_config(
     assert load_sweep_config(again).sha256() == cfg.sha256()
     # a --set path is the user's, relative to the working directory
     (tmp_path / "mine.csv").write_text("0,0.9\n1,0.2\n")
-    cfg = load_sweep_config(again, ['friction.table_csv="mine.csv"'])
+    cfg = load_sweep_config(config, ['friction.table_csv="mine.csv"'])
     assert cfg.sim.friction.table_mu == (0.9, 0.2)
+    # the curve given twice (a file and values) is refused, not half ignored
+    with pytest.raises(InputError, match="give the curve once"):
+        load_sweep_config(again, ['friction.table_csv="mine.csv"'])
 
 
 def test_an_acceleration_with_a_step_start_is_refused() -> None:
@@ -219,3 +222,63 @@ def test_an_acceleration_with_a_step_start_is_refused() -> None:
     with pytest.raises(InputError, match=r"gesture.accel_m_s2.*a step start has no accel"):
         load_sweep_config(guettler, ['gesture.speed_profile="step"'])
     assert load_config(overrides=['gesture.speed_profile="step"']).gesture.accel_m_s2 is None
+
+
+@pytest.mark.parametrize(
+    ("overrides", "rule"),
+    [
+        (
+            ['friction.law="thermal"', "effects.thermal.enabled=true"],
+            "effects.thermal.enabled: the",
+        ),
+        (["friction.thermal.ambient_c=-300"], "ambient_c: must be finite and above absolute zero"),
+        (
+            ["effects.torsion.enabled=true", "effects.torsion.q=2"],
+            "effects.torsion.q: must be >= 3",
+        ),
+        (
+            ["effects.torsion.enabled=true", "effects.torsion.speed_ratio=137"],
+            r"speed_ratio: too large .* = 2 samples must be >= 3",
+        ),
+        (
+            [
+                "effects.bow_hair_compliance.enabled=true",
+                "effects.bow_hair_compliance.damping_kg_s=1e-3",
+            ],
+            r"damping_kg_s: too small .* k dt / r = 1.1e\+03 must be <= 10",
+        ),
+        (
+            [
+                "effects.bow_hair_compliance.enabled=true",
+                "effects.bow_hair_compliance.mass_kg=1e-5",
+            ],
+            r"mass_kg: too light .* >= 0.000131 kg",
+        ),
+    ],
+)
+def test_effect_values_the_scheme_cannot_run_are_refused(overrides, rule) -> None:
+    """Values each allowed alone that this string and sample rate cannot simulate (an explicit
+    hair mass that diverges, a massless hair whose spring outruns the step, a torsional round
+    trip under the reader's minimum) are refused before any work, not failed or mislabelled."""
+    with pytest.raises(InputError, match=rule):
+        load_config(overrides=["simulation.sample_rate_hz=44100", *overrides])
+    # each effect at its defaults (the hair with its 4.5 g mass too) is inside every limit
+    hair = "effects.bow_hair_compliance"
+    for on in (
+        ["effects.torsion.enabled=true"],
+        [f"{hair}.enabled=true", f"{hair}.mass_kg=4.5e-3"],
+    ):
+        load_config(overrides=["simulation.sample_rate_hz=44100", *on])
+
+
+def test_numpy_scalars_are_config_values() -> None:
+    import numpy as np
+
+    cfg = load_config()
+    assert cfg.replace_path("gesture.force_n", np.float32(1.5)).gesture.force_n == 1.5
+    assert (
+        cfg.replace_path(
+            "simulation.early_stop_periods", np.int64(15)
+        ).simulation.early_stop_periods
+        == 15
+    )

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from physics_helpers import cello_d, helmholtz_at, slip_starts
+from playmap.config import load_config
 from playmap.features import normalised_rms_difference, period_average
 from playmap.physics.model import prepare
 from playmap.simulate import Run, run_kernel, simulate
@@ -303,3 +304,20 @@ def test_thermal_effect_changes_the_waveform_and_opens_a_friction_loop(law):
     period = int(round(PERIOD))
     for cycle in np.split(on.temperature_c[-10 * period :], 10):
         assert cycle.max() - cycle.min() > 10.0  # heats while slipping, cools while sticking
+
+
+def test_a_contact_temperature_gone_non_finite_fails_the_run():
+    """A 1 mK softening width overflows the thermal effect's exponent within a few periods;
+    the temperature goes NaN while v and f stay finite and every stick test reads NaN as
+    "stuck". That is a failed simulation (a failed cell in a sweep), not no_stick_slip."""
+    from playmap.simulate import SimulationError
+
+    overrides = [
+        "simulation.sample_rate_hz=44100",
+        "gesture.duration_s=0.2",
+        "gesture.force_n=1.0",
+        "effects.thermal.enabled=true",
+    ]
+    simulate(load_config(overrides=overrides))  # the defaults run
+    with pytest.raises(SimulationError, match="non-finite"):
+        simulate(load_config(overrides=[*overrides, "effects.thermal.soften_width_k=1e-3"]))

@@ -74,6 +74,16 @@ MIN_BRIDGE_DELAY_SAMPLES = 4.0
 #: Shortest gesture, in periods of f0: the classifier's steady window
 #: (:attr:`playmap.classify.ClassifierConfig.steady_periods`, 10 by default).
 MIN_DURATION_PERIODS = 10
+ABSOLUTE_ZERO_C = -273.15
+#: Largest ``k dt / r`` of the massless bow hair (stiffness k, damping r, time step dt). Its
+#: update lags the spring by a step, which holds while the spring relaxes slowly against a
+#: step: at the defaults (0.1-0.2) the map agrees across 44.1-352.8 kHz, at 5.5 a Helmholtz
+#: cell turns double slip, at 11 raucous, at 1e3 the bow stops driving the string (measured
+#: December 21, docs/design/effects.md).
+MAX_HAIR_RELAXATION = 10.0
+#: Fewest samples of the torsional nut round trip ``(1 - beta) fs / (f0 speed_ratio)`` (the
+#: fractional reader needs 2, and its loss filter's delay comes off them).
+MIN_TORSION_NUT_SAMPLES = 3.0
 
 
 def _require(ok: bool, key: str, rule: str) -> None:
@@ -260,8 +270,16 @@ class ThermalParams:
             diffusion_min_time_s=self.diffusion_min_time_s,
         )
         _require(self.mu_hot < self.mu_cold, f"{section}.mu_hot", "must be below mu_cold")
-        _require(_finite(self.t_soften_c), f"{section}.t_soften_c", "must be finite")
-        _require(_finite(self.ambient_c), f"{section}.ambient_c", "must be finite")
+        _require(
+            _finite(self.t_soften_c) and self.t_soften_c > ABSOLUTE_ZERO_C,
+            f"{section}.t_soften_c",
+            "must be finite and above absolute zero (-273.15 C)",
+        )
+        _require(
+            _finite(self.ambient_c) and self.ambient_c > ABSOLUTE_ZERO_C,
+            f"{section}.ambient_c",
+            "must be finite and above absolute zero (-273.15 C)",
+        )
         _require(
             self.heat_model in HEAT_MODELS,
             f"{section}.heat_model",
@@ -324,6 +342,11 @@ class FrictionConfig:
             _require(_finite(value) and value >= 0, f"friction.{name}", "must be finite and >= 0")
         _require(self.exp_c > 0, "friction.exp_c", "must be > 0 (the dynamic limit)")
         if self.law == "tabulated":
+            _require(
+                not (self.table_csv and (self.table_dv_m_s or self.table_mu)),
+                "friction.table_csv",
+                "give the curve once: table_csv, or table_dv_m_s and table_mu",
+            )
             dv, mu = self.table()
             _require(len(dv) >= 2, "friction.table_dv_m_s", "needs at least two points")
             _require(len(dv) == len(mu), "friction.table_mu", "must have as many values as dv")
@@ -498,6 +521,12 @@ class TorsionEffect:
     def __post_init__(self) -> None:
         _positive(self.SECTION, q=self.q, impedance_ratio=self.impedance_ratio)
         _require(
+            self.q >= 3.0,
+            f"{self.SECTION}.q",
+            "must be >= 3 (below it the loss per round trip cannot be realised; measured "
+            "torsional Qs are 17-57)",
+        )
+        _require(
             _finite(self.speed_ratio) and self.speed_ratio > 1.0,
             f"{self.SECTION}.speed_ratio",
             "must be > 1 (torsional waves are faster than transverse)",
@@ -667,6 +696,7 @@ class SimConfig:
             "gesture.duration_s",
             "duration x sample rate exceeds 5e7 samples",
         )
+        self._check_effects_at_rate(f0, fs)
         periods = self.gesture.duration_s * f0
         _require(
             periods >= MIN_DURATION_PERIODS,
@@ -675,6 +705,46 @@ class SimConfig:
             f"steady state on the last {MIN_DURATION_PERIODS}): {periods:.3g} periods is "
             f"{self.gesture.duration_s:g} s, at least {MIN_DURATION_PERIODS / f0:.3g} s is needed",
         )
+
+    def _check_effects_at_rate(self, f0: float, fs: float) -> None:
+        """The effects' limits that depend on the string and the sample rate."""
+        eff = self.effects
+        _require(
+            not (eff.thermal.enabled and self.friction.law == "thermal"),
+            "effects.thermal.enabled",
+            "the thermal friction law has its own contact temperature: use friction.law = "
+            '"thermal" or the thermal effect on a steady-curve law, not both',
+        )
+        hair = eff.bow_hair_compliance
+        if hair.enabled and hair.mass_kg == 0:
+            relax = hair.stiffness_n_m / (hair.damping_kg_s * fs)
+            _require(
+                relax <= MAX_HAIR_RELAXATION,
+                "effects.bow_hair_compliance.damping_kg_s",
+                f"too small for the massless hair at this stiffness and sample rate: k dt / r = "
+                f"{relax:.3g} must be <= {MAX_HAIR_RELAXATION:g} (damping >= "
+                f"{hair.stiffness_n_m / (MAX_HAIR_RELAXATION * fs):.3g} kg/s); raise the damping "
+                "or the sample rate",
+            )
+        if hair.enabled and hair.mass_kg > 0:
+            dt = 1.0 / fs  # the explicit mass update is stable for r dt / m < 2, k dt^2 / m < 4
+            lightest = max(hair.damping_kg_s * dt, 0.5 * hair.stiffness_n_m * dt * dt)
+            _require(
+                hair.mass_kg >= lightest,
+                "effects.bow_hair_compliance.mass_kg",
+                f"too light for this damping, stiffness and sample rate: must be 0 (massless) "
+                f"or >= {lightest:.3g} kg (twice the explicit update's stability limit)",
+            )
+        tor = eff.torsion
+        if tor.enabled:
+            nut = (1.0 - self.gesture.beta) * fs / (f0 * tor.speed_ratio)
+            _require(
+                nut >= MIN_TORSION_NUT_SAMPLES,
+                "effects.torsion.speed_ratio",
+                f"too large for this string and sample rate: the torsional nut round trip "
+                f"(1 - beta) fs / (f0 speed_ratio) = {nut:.3g} samples must be >= "
+                f"{MIN_TORSION_NUT_SAMPLES:g}",
+            )
 
     # -- conveniences -------------------------------------------------------------------------
     def to_dict(self) -> dict[str, Any]:
@@ -842,6 +912,8 @@ def _type_name(tp: Any) -> str:
 
 
 def _coerce(value: Any, tp: Any, key: str) -> Any:
+    if hasattr(value, "dtype") and getattr(value, "ndim", None) == 0:
+        value = value.item()  # a numpy scalar (np.float32(1.5), np.int64(2)) as its Python value
     origin = typing.get_origin(tp)
     if origin in (Union, types.UnionType):
         args = typing.get_args(tp)
