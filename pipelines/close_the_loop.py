@@ -2,10 +2,12 @@
 
 1. ``playmap.diagnose.diagnose`` on a recorded-run session: the JSON report, its Markdown
    summary, the before/after figures and the improved model as a sweep config;
-2. a sweep of the session's own gestures with the improved model and with the calibrated base
-   model (the session as a sweep source gives the measured map; the improved config, run over
-   a Schelleng grid, gives the predicted map);
-3. a comparison figure of the measured session against the improved model's map.
+2. a sweep of that config (a Schelleng grid over the session's force and bow-position range:
+   the improved model's predicted map), and a sweep of the session itself (the measured map:
+   each run classified);
+3. the two maps drawn on their own, and the comparison figure: the measured runs on the
+   improved model's map, each ringed where the map's nearest cell gives another regime
+   (``playmap plot improved.zarr --compare measured.zarr`` draws the same).
 
 Usage::
 
@@ -16,7 +18,7 @@ The test suite runs it on a small synthetic session with ``prune=2``.
 
 from __future__ import annotations
 
-import sys
+import argparse
 from pathlib import Path
 
 
@@ -30,13 +32,15 @@ def main(
     session_dir : recorded-run session folder.
     out_dir : output folder (created).
     prune : keep only this many values per grid axis of the improved-model sweep (smoke
-        runs); None sweeps the full grid.
+        runs, 1 or more); None sweeps the full grid.
     """
     from playmap.diagnose import diagnose
     from playmap.plot import plot_path
     from playmap.plot.diagnosis import draw_diagnosis
     from playmap.sweep import sweep
 
+    if prune is not None and prune < 1:
+        raise ValueError(f"prune must be 1 or more, got {prune}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     report_path = out / "report.json"
@@ -58,25 +62,30 @@ def main(
     sweep(config_path, improved_store, overrides=overrides, workers=0, overwrite=True)
     measured_store = out / "measured.zarr"
     sweep(session_dir, measured_store, workers=0, overwrite=True)
-    improved_fig = plot_path(improved_store, out / "improved-map.png")
-    comparison = plot_path(measured_store, out / "measured-map.png")
+    improved_map = plot_path(improved_store, out / "improved-map.png")
+    measured_map = plot_path(measured_store, out / "measured-map.png")
+    comparison = plot_path(improved_store, out / "comparison.png", compare=measured_store)
     return {
         "report": report_path,
         "config": config_path,
         "improved_store": improved_store,
         "measured_store": measured_store,
-        "improved_map": Path(improved_fig),
-        "measured_map": Path(comparison),
+        "improved_map": Path(improved_map),
+        "measured_map": Path(measured_map),
+        "comparison": Path(comparison),
         **{k: Path(v) for k, v in figures.items()},
     }
 
 
 if __name__ == "__main__":  # pragma: no cover - command-line use
-    args = sys.argv[1:]
-    prune_n = None
-    if "--prune" in args:
-        i = args.index("--prune")
-        prune_n = int(args[i + 1])
-        del args[i : i + 2]
-    for name, path in main(args[0], args[1], prune=prune_n).items():
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("session_dir", help="recorded-run session folder")
+    parser.add_argument("out_dir", help="output folder (created)")
+    parser.add_argument(
+        "--prune", type=int, default=None, help="values per axis of the improved-model sweep"
+    )
+    args = parser.parse_args()
+    if args.prune is not None and args.prune < 1:
+        parser.error("--prune must be 1 or more")
+    for name, path in main(args.session_dir, args.out_dir, prune=args.prune).items():
         print(f"{name}: {path}")

@@ -1006,8 +1006,41 @@ def test_close_the_loop_pipeline_runs_pruned(tmp_path):
     written = module.main(folder, tmp_path / "loop", prune=2)
     for name in ("report", "config", "improved_map", "measured_map", "figure_regimes"):
         assert written[name].exists(), name
+    assert written["comparison"].stat().st_size > 10_000  # the runs drawn on the model's map
     data = json.loads(written["report"].read_text())
     floor = data["noise"]["takes_floor"]
     assert (floor["pairs"], floor["gestures"]) == (2, 2)
     assert 0.0 <= floor["error"] < data["error_before"]
     assert floor["excess_before"] == pytest.approx(data["error_before"] - floor["error"])
+
+
+class _NominalIsBestEvaluator(_FrictionOnlyEvaluator):
+    """Every run's loss is the distance of the friction from the nominal (default) one."""
+
+    base = None  # set per test
+
+    def losses(self, key, config, runs):
+        fr = config.friction
+        self.simulations += len(runs)
+        miss = abs(fr.mu_s - 0.8) + abs(fr.mu_d / fr.mu_s - 0.375) + abs(fr.v0_m_s - 0.2)
+        return np.full(len(runs), miss)
+
+    def space_objective(self, space, base, runs, component_weights=None):
+        def objective(u):
+            return float(np.mean(self.losses(None, space.config(base, u), runs)))
+
+        return objective, lambda fn, points: [fn(u) for u in points]
+
+
+def test_a_calibration_never_ends_worse_than_the_nominal_model():
+    """A short search can end worse than where it began (seen at --budget 0.05 on a session of
+    the nominal model itself): the nominal model is then kept, and the stages say so."""
+    from playmap.diagnose.calibrate import calibrate_base
+
+    ev = _NominalIsBestEvaluator()
+    ev.base = sim_config({})
+    cal = calibrate_base(ev, grid_points=5, popsize=2, maxiter=2)
+    assert cal.error == cal.error_nominal < 1e-12
+    assert cal.config.friction == ev.base.friction
+    assert cal.params["mu_s"] == pytest.approx(0.8) and cal.params["mu_d"] == pytest.approx(0.3)
+    assert "nominal model fits better" in cal.stages[-1]

@@ -413,3 +413,27 @@ def test_a_partial_store_says_so_in_the_title(tmp_path):
     assert "partial store: 12 of 18 cells computed" in render(ds).get_suptitle()
     ds["done"] = (ds.regime.dims, np.ones(ds.regime.shape, dtype=bool))
     assert "partial" not in render(ds).get_suptitle()
+
+
+def test_recorded_runs_drawn_on_a_model_map_count_the_cells_that_disagree(tmp_path):
+    """``plot MAP --compare SESSION_STORE``: each run against the map's nearest cell (log force,
+    log beta); runs outside the map are counted apart, not compared."""
+    from playmap.plot import plot_store
+    from playmap.plot.compare import nearest_cells, render_runs_on_map
+    from playmap.schema import Regime
+    from playmap.testing import synthetic_run_dataset
+
+    grid = _wedge_map(np.geomspace(0.01, 10, 30), f_max_c=0.3)
+    h, d = int(Regime.helmholtz), int(Regime.double_slip)
+    # inside the wedge, below it, inside again (but called double slip), and off the map
+    runs = synthetic_run_dataset(
+        [1.0, 0.05, 1.0, 50.0], [0.1, 0.1, 0.1, 0.1], [0.1] * 4, regime=[h, d, d, h]
+    )
+    model, inside = nearest_cells(grid, runs)
+    assert model[:3].tolist() == [h, d, h] and inside.tolist() == [True, True, True, False]
+    fig = render_runs_on_map(grid, runs, labels=("model.zarr", "session.zarr"))
+    assert fig.axes[0].get_title() == (
+        "session.zarr on model.zarr: 1 of 3 runs disagree; 1 outside the map"
+    )
+    # either order through plot_store's compare
+    assert plot_store(runs, tmp_path / "c.png", compare=grid).stat().st_size > 10_000

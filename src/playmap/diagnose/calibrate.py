@@ -592,14 +592,17 @@ def calibrate_base(
     x, f, _ = differential_evolution(
         obj2, map2, bounds, x0=u1, seed=seed, popsize=popsize, maxiter=maxiter
     )
-    config = space.config(base, x)
-    params = space.values(x)
-    params["mu_d"] = params["mu_s"] * params["mu_d_over_mu_s"]
     stages.append(
         "stage 2: differential evolution over "
         + ", ".join(p.name for p in space.params)
         + f": error {f:.4f}"
     )
+    config = space.config(base, x)
+    if f > nominal:  # a short search can end worse than it began: never calibrate away
+        x, f, config = u_nom, nominal, base
+        stages.append("the nominal model fits better than the search's best: kept")
+    params = space.values(x)
+    params["mu_d"] = params["mu_s"] * params["mu_d_over_mu_s"]
     return Calibration(
         config=config,
         params=params,

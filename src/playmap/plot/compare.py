@@ -3,7 +3,9 @@
 Grid stores are matched on the coordinate values they share (to a relative 1e-9); recorded-run
 stores on ``run_id``. The third panel marks the cells whose regime differs; for Guettler
 diagrams it shows the absolute difference of the pre-Helmholtz duration, with cells where only
-one store reaches Helmholtz in black.
+one store reaches Helmholtz in black. A recorded-run store against a Schelleng map (a model's,
+e.g. ``playmap diagnose --out-config`` swept) draws the runs on the map, each ringed where the
+map's nearest cell gives another regime.
 """
 
 from __future__ import annotations
@@ -56,10 +58,74 @@ def disagreement(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return out
 
 
+def nearest_cells(grid: xr.Dataset, runs: xr.Dataset) -> tuple[np.ndarray, np.ndarray]:
+    """For each run, the regime of the Schelleng map's nearest cell (nearest in log force and
+    log beta) and whether the run lies inside the map's range (else its regime is -1)."""
+    regime = grid["regime"].transpose("force", "beta")
+    fg = np.asarray(regime["force"].values, dtype=np.float64)
+    bg = np.asarray(regime["beta"].values, dtype=np.float64)
+    fr = np.asarray(runs["force"].values, dtype=np.float64)
+    br = np.asarray(runs["beta"].values, dtype=np.float64)
+    i = np.abs(np.log(fr)[:, None] - np.log(fg)[None, :]).argmin(axis=1)
+    j = np.abs(np.log(br)[:, None] - np.log(bg)[None, :]).argmin(axis=1)
+    inside = (fr >= fg.min()) & (fr <= fg.max()) & (br >= bg.min()) & (br <= bg.max())
+    codes = np.asarray(regime.values, dtype=np.float64)[i, j]
+    inside &= np.isfinite(codes)  # a cell not computed yet
+    return np.where(inside, codes, -1).astype(int), inside
+
+
+def render_runs_on_map(
+    grid: xr.Dataset, runs: xr.Dataset, *, labels: tuple[str, str] = ("map", "runs")
+) -> Any:
+    """The runs of a recorded-run store drawn on a Schelleng map, coloured by their measured
+    regime and ringed where the map's nearest cell gives another one (a Figure)."""
+    from matplotlib.lines import Line2D
+
+    from playmap.plot import choose_diagram, draw_panel, mask_undone, regime_map, schelleng
+
+    diagram = choose_diagram(grid, labels[0])
+    if diagram.kind != "schelleng" or diagram.panel is not None:
+        raise InputError("--compare", "draws recorded runs on a 2-D (force, beta) map only")
+    if "beta" not in runs.coords:
+        raise InputError("--compare", "the recorded-run store has no 'beta' coordinate")
+    grid, runs = mask_undone(grid), mask_undone(runs)
+    palette = style.regime_palette(grid["regime"].attrs, labels[0])
+    fig = style.new_figure(1, height_in=4.2)
+    ax = fig.subplots(1, 1)
+    present, handles, _ = draw_panel(ax, grid, diagram, palette, schelleng.store_params(grid))
+    measured = np.asarray(runs["regime"].values, dtype=np.float64)
+    model, inside = nearest_cells(grid, runs)
+    done = np.isfinite(measured)
+    differ = inside & done & (model != np.where(done, measured, -2))
+    beta = np.asarray(runs["beta"].values, dtype=np.float64)
+    force = np.asarray(runs["force"].values, dtype=np.float64)
+    colors = [palette.color_of(int(c)) if np.isfinite(c) else "white" for c in measured]
+    ax.scatter(beta, force, c=colors, s=54, edgecolors="0.15", linewidths=0.8, zorder=4)
+    ax.scatter(
+        beta[differ], force[differ], s=170, facecolors="none", edgecolors="black",
+        linewidths=1.6, zorder=5,
+    )  # fmt: skip
+    present |= {int(c) for c in measured[done]} & set(palette.codes)
+    handles = [
+        *handles,
+        Line2D([], [], ls="", marker="o", color="0.6", mec="0.15", label="recorded run"),
+        Line2D([], [], ls="", marker="o", mfc="none", mec="black", ms=11, mew=1.6,
+               label="the map's regime differs"),
+    ]  # fmt: skip
+    n = int((inside & done).sum())
+    k = int(differ.sum())
+    outside = int((~inside & done).sum())
+    note = f"; {outside} outside the map" if outside else ""
+    ax.set_title(f"{labels[1]} on {labels[0]}: {k} of {n} runs disagree{note}", fontsize=10)
+    regime_map.legend(fig, palette, sorted(present), handles)
+    return fig
+
+
 def render_compare(
     a: xr.Dataset, b: xr.Dataset, *, labels: tuple[str, str] = ("store", "compared store")
 ) -> Any:
-    """Figure with ``a``, ``b`` and their disagreement (a matplotlib Figure, Agg canvas)."""
+    """Figure with ``a``, ``b`` and their disagreement (a matplotlib Figure, Agg canvas); a
+    recorded-run store and a Schelleng map: :func:`render_runs_on_map`."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
 
@@ -67,6 +133,11 @@ def render_compare(
 
     da = choose_diagram(a, labels[0])
     db = choose_diagram(b, labels[1])
+    kinds = (da.kind, db.kind)
+    if kinds == ("schelleng", "runs"):
+        return render_runs_on_map(a, b, labels=labels)
+    if kinds == ("runs", "schelleng"):
+        return render_runs_on_map(b, a, labels=(labels[1], labels[0]))
     if (da.kind, da.x, da.y) != (db.kind, db.x, db.y):
         raise InputError(
             "--compare",
