@@ -2,16 +2,19 @@
 
 Engine issue: the driver (the process running ``playmap sweep``: grid, store template, batch
 bookkeeping, chunk buffers, the LocalCluster's scheduler) stays under 1 GiB on a 1000 x 1000
-sweep. The cells are pruned to a short duration (``--duration``, default 5 ms at 44.1 kHz), so
+sweep. The cells are pruned to a short duration (``--duration``, default 16 ms at 44.1 kHz), so
 the run measures the driver's bookkeeping for a million cells, not the physics; the grid is
-the Schelleng config's force x beta axes at ``--side`` x ``--side``.
+the Schelleng config's force x beta axes at ``--side`` x ``--side``, on the violin E string
+(beta from 0.06): a gesture must span 10 periods of f0 (the classifier's steady window), 15 ms
+of the violin E against 68 ms of the cello D. Until December 21 the cells were the cello D's
+at 5 ms, under a period, which the config now refuses.
 
 The sweep runs through the command line in a child process, with a hook that reports the
 process's own peak RSS (``getrusage(RUSAGE_SELF).ru_maxrss``: the driver only, not its worker
 processes) when it exits. While it runs, its RSS and its workers' total RSS are sampled from
 ``/proc`` (Linux) every ``--interval`` seconds; ``--progress`` prints each sample to stderr.
 
-    python benchmarks/memory.py [--side 1000] [--workers 2] [--duration 0.005] [--progress]
+    python benchmarks/memory.py [--side 1000] [--workers 2] [--duration 0.016] [--progress]
 
 The wall time is the per-cell cost of config building and classification, not the kernel's:
 a million pruned cells took about 50 minutes on 2 cores early in December 2026 (3.5 ms a cell,
@@ -79,7 +82,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--side", type=int, default=1000, help="cells per axis")
     parser.add_argument("--workers", type=int, default=2, help="local workers")
-    parser.add_argument("--duration", type=float, default=0.005, help="s per cell (pruned)")
+    parser.add_argument(
+        "--duration", type=float, default=0.016, help="s per cell (pruned; at least 0.0152)"
+    )
     parser.add_argument("--interval", type=float, default=0.5, help="s between RSS samples")
     parser.add_argument("--progress", action="store_true", help="print samples to stderr")
     args = parser.parse_args()
@@ -109,6 +114,8 @@ def main() -> None:
         ]
         for item in (
             "simulation.sample_rate_hz=44100",
+            'string.preset="violin_e"',
+            "grid.beta.start=0.06",  # beta fs / f0 >= 4 samples at 44.1 kHz
             f"gesture.duration_s={args.duration}",
             f"grid.force.num={args.side}",
             f"grid.beta.num={args.side}",
