@@ -311,7 +311,7 @@ def test_bad_session_is_refused_before_any_simulation(tmp_path, monkeypatch):
     from playmap.diagnose import diagnose
 
     folder = write_session(
-        tmp_path, [{"run_id": "a"}, {"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05
+        tmp_path, [{"run_id": "a"}, {"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.1
     )
 
     def boom(*args, **kwargs):
@@ -360,7 +360,7 @@ def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, options,
 def test_a_session_of_one_run_is_refused(tmp_path, monkeypatch):
     from playmap.diagnose import diagnose
 
-    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.1)
     _no_simulation(monkeypatch)
     with pytest.raises(InputError, match=r"runs\.csv: diagnose needs at least 2 runs.* has 1"):
         diagnose(folder, tmp_path / "r.json", workers=0)
@@ -373,8 +373,8 @@ def test_a_session_of_one_run_is_refused(tmp_path, monkeypatch):
         ({"beta": 1e-4}, r"row 2, run 'b', column beta\): beta 0.0001 needs a model rate"),
         # longer than the model's 60 s
         ({"duration_s": 61.0}, r"row 2, run 'b'\): the model cannot .*gesture.duration_s"),
-        # shorter than the classifier's steady window of 10 periods (68 ms)
-        ({"duration_s": 0.06}, r"run 'b'\): .*duration_s: must span at least 10 periods"),
+        # shorter than the classifier's steady window of 10 periods (68 ms): the session's rule
+        ({"duration_s": 0.06}, r"run 'b'\): signal lasts 60.0 ms, 8.81 periods"),
     ],
 )
 def test_a_gesture_the_model_cannot_simulate_is_refused_naming_the_run(
@@ -451,7 +451,7 @@ def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch
     from playmap.cli import app
     from playmap.diagnose import diagnose
 
-    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.1)
 
     def boom(*args, **kwargs):
         raise AssertionError("simulated before checking the folds")
@@ -482,7 +482,7 @@ def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypat
     import playmap.diagnose.calibrate as cal
     from playmap.diagnose import diagnose
 
-    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.1)
     toml = folder / "instrument.toml"
     if table is None:  # a sensor key that is not a table
         toml.write_text("sensor = 5\n" + toml.read_text())
@@ -505,7 +505,7 @@ def test_declared_losses_set_the_nominal_model_and_bad_ones_are_refused_first(
     from playmap.diagnose import _nominal_string, diagnose
     from playmap.io.session import read_session
 
-    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.1)
     toml = folder / "instrument.toml"
     plain = toml.read_text()
     string = _nominal_string(read_session(folder))
@@ -535,7 +535,7 @@ def test_a_model_rate_too_coarse_for_the_bow_position_is_refused_first(tmp_path,
     from playmap.cli import app
 
     runs = [{"run_id": "a", "beta": 0.05}, {"run_id": "b", "beta": 0.1}]
-    folder = write_session(tmp_path, runs, sample_rate_hz=8000.0, duration_s=0.05)
+    folder = write_session(tmp_path, runs, sample_rate_hz=8000.0, duration_s=0.1)
 
     def boom(*args, **kwargs):
         raise AssertionError("simulated before validating the model rate")
@@ -585,7 +585,7 @@ def test_cli_refuses_a_bad_session_with_exit_code_2(tmp_path):
 
     from playmap.cli import app
 
-    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.05)
+    folder = write_session(tmp_path, [{"run_id": "a"}], sample_rate_hz=8000.0, duration_s=0.1)
     (folder / "runs.csv").write_text("run_id,file\na,signals/a.wav\n")
     result = CliRunner().invoke(
         app, ["diagnose", str(folder), "--report", str(tmp_path / "r.json")]

@@ -24,7 +24,7 @@ FIXED = {"beta": "0.0899", "bow_speed_m_s": "0.1"}
 def mdw(tmp_path: Path) -> Path:
     """A tiny copy of the mdw layout: waveforms/model_<X>_<n>/<date>/Fb_<N*10>_a_<a*10>.wav."""
     root = tmp_path / "waveforms"
-    x = synthetic_helmholtz(98.0, FS, 0.08) / 3.0
+    x = synthetic_helmholtz(98.0, FS, 0.11) / 3.0
     for model, date, force, accel in [
         ("model_A_1", "2024-03-01", 12, 15),
         ("model_A_1", "2024-03-01", 35, 3),
@@ -90,7 +90,7 @@ def test_npy_signals_take_the_rate_from_set_value(tmp_path: Path):
     src = tmp_path / "raw"
     src.mkdir()
     for force in (1, 2):
-        np.save(src / f"F{force}_beta0.1.npy", np.zeros(800))
+        np.save(src / f"F{force}_beta0.1.npy", np.zeros(1000))  # 125 ms: 12 periods
     out = tmp_path / "s"
     import_runs(
         src,
@@ -106,7 +106,7 @@ def test_npy_signals_take_the_rate_from_set_value(tmp_path: Path):
 def test_captured_values_are_written_without_rounding(tmp_path: Path):
     src = tmp_path / "raw"
     src.mkdir()
-    np.save(src / "F0.123456789_sr1234567.npy", np.zeros(70_000))
+    np.save(src / "F0.123456789_sr1234567.npy", np.zeros(140_000))  # 113 ms
     out = tmp_path / "s"
     import_runs(
         src, "F{force_n}_sr{sample_rate_hz}.npy", out, set_values={"bow_speed_m_s": 0.1, **FIXED}
@@ -241,7 +241,7 @@ def test_bad_signal_found_at_import_names_the_file(mdw: Path, tmp_path: Path):
 
 def test_a_bad_value_read_from_a_name_names_that_file(mdw: Path, tmp_path: Path):
     bad = mdw / "model_A_1" / "2024-03-01" / "Fb_12_a_0.wav"
-    write_wav(bad, synthetic_helmholtz(98.0, FS, 0.08) / 3.0, FS)
+    write_wav(bad, synthetic_helmholtz(98.0, FS, 0.11) / 3.0, FS)
     out = tmp_path / "session"
     with pytest.raises(InputError, match="accel_m_s2 must be > 0") as info:
         import_runs(mdw, MDW_PATTERN, out, set_values=FIXED)

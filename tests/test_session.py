@@ -108,8 +108,8 @@ def test_windows_folder_separators_in_file_are_accepted(tmp_path: Path):
 
 def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
     folder = write_session(
-        tmp_path, runs3()[:1], instrument=None, sample_rate_hz=FS, duration_s=DUR
-    )
+        tmp_path, runs3()[:1], instrument=None, sample_rate_hz=FS, duration_s=0.12
+    )  # 0.12 s: 10 periods of the 98 Hz string given below
     with pytest.raises(InputError, match="f0_hz is not given") as info:
         read_session(folder)
     assert "instrument.toml" in info.value.source
@@ -319,3 +319,11 @@ def test_a_sample_rate_too_low_for_f0_is_refused_naming_the_run(tmp_path: Path):
     assert info.value.location == "runs.csv row 1, run 'a'"
     with pytest.raises(ValueError, match="a period must span at least 8 samples"):
         classify(np.zeros(500), 1000.0, 146.8)
+
+
+def test_a_recording_shorter_than_the_classifiers_window_is_refused(tmp_path: Path):
+    # 60 ms of the cello D is 8.8 periods; the classifier judges the last 10
+    folder = write_session(tmp_path, runs3()[:2], sample_rate_hz=FS, duration_s=0.06)
+    with pytest.raises(InputError, match=r"60.0 ms, 8.81 periods of f0 = 146.8 Hz.* 68 ms") as info:
+        read_session(folder)
+    assert info.value.location == "runs.csv row 1, run 'a'"

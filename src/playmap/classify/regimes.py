@@ -383,7 +383,10 @@ def classify(
     f0_hz : nominal fundamental, Hz (the true one may differ by a few per cent).
     bow_speed_m_s, beta, z0_kg_s : steady bow speed (m/s), bow position and string impedance
         (kg/s); with all three the drop is reported relative to 2 Z0 v_b / beta (in newtons:
-        the signal is then taken to be in newtons).
+        the signal is then taken to be in newtons). Give ``beta`` whenever it is known: it sets
+        the step filter's window, and without it the fallback (T/32) lets the Schelleng ripples
+        of a Helmholtz waveform count as slips (simulated Helmholtz runs at beta 0.09-0.15 are
+        then called double slip; December 21 probe).
     config : thresholds; default :class:`ClassifierConfig`.
 
     Raises

@@ -25,6 +25,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
+from playmap.config import MIN_DURATION_PERIODS
 from playmap.errors import InputError
 from playmap.io import signals
 from playmap.schema import MANIFEST_TO_STORE, MIN_SAMPLES_PER_PERIOD
@@ -453,6 +454,7 @@ def read_session(
     z0 = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "z0_kg_s (--z0-kg-s)")
     runs = read_manifest(folder)
     for run in runs:
+        where = f"{MANIFEST} row {run.row}, run {run.run_id!r}"
         per_period = run.signal_rate_hz / f0
         if per_period < MIN_SAMPLES_PER_PERIOD:
             raise InputError(
@@ -460,6 +462,16 @@ def read_session(
                 f"sample rate {run.signal_rate_hz:g} Hz gives {per_period:.2g} samples per "
                 f"period of f0 = {f0:g} Hz; classifying needs at least "
                 f"{MIN_SAMPLES_PER_PERIOD}",
-                f"{MANIFEST} row {run.row}, run {run.run_id!r}",
+                where,
+            )
+        periods = run.duration_s * f0
+        if periods < MIN_DURATION_PERIODS:  # the classifier judges the last 10 periods
+            raise InputError(
+                str(run.file),
+                f"signal lasts {run.duration_s * 1e3:.1f} ms, {periods:.3g} periods of f0 = "
+                f"{f0:g} Hz; the classifier judges the steady state on the last "
+                f"{MIN_DURATION_PERIODS}, so at least {MIN_DURATION_PERIODS / f0 * 1e3:.0f} ms "
+                "is needed",
+                where,
             )
     return Session(path=folder, runs=runs, f0_hz=f0, z0_kg_s=z0, instrument=instrument)
