@@ -240,9 +240,7 @@ def check_signal(
     stay finite, and return its length and rate only."""
     samples, rate_hz = decode(path, sample_rate_hz)
     peak = float(np.max(np.abs(samples)))
-    with np.errstate(over="ignore"):
-        scaled_peak = peak * abs(scale)
-    if not math.isfinite(scaled_peak):
+    if not math.isfinite(peak * abs(scale)):  # Python floats overflow to inf, silently
         raise InputError(
             str(path),
             f"samples times scale {scale:g} overflow (largest sample {peak:g}); "
