@@ -74,6 +74,8 @@ MIN_BRIDGE_DELAY_SAMPLES = 4.0
 #: Shortest gesture, in periods of f0: the classifier's steady window
 #: (:attr:`playmap.classify.ClassifierConfig.steady_periods`, 10 by default).
 MIN_DURATION_PERIODS = 10
+#: Highest model sample rate, Hz.
+MAX_SAMPLE_RATE_HZ = 2e6
 ABSOLUTE_ZERO_C = -273.15
 #: Largest ``k dt / r`` of the massless bow hair (stiffness k, damping r, time step dt). Its
 #: update lags the spring by a step, which holds while the spring relaxes slowly against a
@@ -491,7 +493,11 @@ class SimulationConfig:
 
     def __post_init__(self) -> None:
         _positive("simulation", sample_rate_hz=self.sample_rate_hz)
-        _require(self.sample_rate_hz <= 2e6, "simulation.sample_rate_hz", "must be at most 2 MHz")
+        _require(
+            self.sample_rate_hz <= MAX_SAMPLE_RATE_HZ,
+            "simulation.sample_rate_hz",
+            "must be at most 2 MHz",
+        )
         n = self.early_stop_periods
         _require(
             isinstance(n, int) and not isinstance(n, bool) and 10 <= n <= 10_000,

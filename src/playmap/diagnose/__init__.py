@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from playmap.config import MIN_BRIDGE_DELAY_SAMPLES
+from playmap.config import MAX_SAMPLE_RATE_HZ, MIN_BRIDGE_DELAY_SAMPLES
 from playmap.diagnose.calibrate import (
     Calibration,
     Evaluator,
@@ -55,6 +55,7 @@ from playmap.diagnose.search import (
     run_search,
 )
 from playmap.errors import InputError
+from playmap.io.session import INSTRUMENT, MANIFEST
 
 __all__ = ["Report", "diagnose", "improved_sweep_toml"]
 
@@ -131,7 +132,7 @@ def _stage_bar(
 #: model finer than the recordings").
 MIN_MODEL_RATE_HZ = 80000.0
 #: The highest model rate, Hz (``simulation.sample_rate_hz``'s limit).
-MAX_MODEL_RATE_HZ = 2e6
+MAX_MODEL_RATE_HZ = MAX_SAMPLE_RATE_HZ
 #: Range of ``budget``, the optimisers' iteration scale (the CLI's ``--budget``).
 MIN_BUDGET, MAX_BUDGET = 0.05, 100.0
 
@@ -187,8 +188,8 @@ def _check_options(folds: Any, seed: Any, budget: Any) -> None:
 def _session_files(session: Any) -> list[Path]:
     """The files a session is read from (no output may overwrite one)."""
     return [
-        session.path / "runs.csv",
-        session.path / "instrument.toml",
+        session.path / MANIFEST,
+        session.path / INSTRUMENT,
         *(r.file for r in session.runs),
     ]
 
@@ -214,7 +215,7 @@ def _model_of_runs(
 
     from playmap.config import SimConfig, build
 
-    manifest = str(session.path / "runs.csv")
+    manifest = str(session.path / MANIFEST)
     if fs_model > MAX_MODEL_RATE_HZ:
         run = min(session.runs, key=lambda r: r.beta)
         need = MIN_BRIDGE_DELAY_SAMPLES * session.f0_hz / run.beta
@@ -281,7 +282,7 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     from playmap.errors import InputError
 
     table = session.instrument.get("sensor", {})
-    where = str(Path(session.path) / "instrument.toml")
+    where = str(Path(session.path) / INSTRUMENT)
     if not isinstance(table, dict):
         raise InputError(where, "[sensor] must be a table (cutoff_hz, order)")
     if rcfg.sensor_cutoff_hz is not None or not table:
@@ -318,7 +319,7 @@ def _nominal_string(session: Any) -> dict[str, float]:
     from playmap.errors import InputError
 
     table = session.instrument.get("string", {})  # a table: read_session checked it
-    where = str(Path(session.path) / "instrument.toml")
+    where = str(Path(session.path) / INSTRUMENT)
     string = {"f0_hz": float(session.f0_hz), "z0_kg_s": float(session.z0_kg_s)}
     for key in LOSS_KEYS:
         value = table.get(key)
@@ -414,7 +415,7 @@ def diagnose(
     n = len(session.runs)
     if n < 2:
         raise InputError(
-            str(session.path / "runs.csv"),
+            str(session.path / MANIFEST),
             f"diagnose needs at least 2 runs (candidates are scored on runs held out of their "
             f"fit); the session has {n}",
         )
