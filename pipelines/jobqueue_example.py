@@ -82,14 +82,21 @@ def main(
         return out
 
 
-if __name__ == "__main__":
-    args = sys.argv[1:]
-    if not args:
-        sys.exit(__doc__)
-    store = main(
-        args[0],
-        args[1] if len(args) > 1 else "results/jobqueue-example.zarr",
-        kind=args[2] if len(args) > 2 else "local",
-        via=args[3] if len(args) > 3 else "api",
+def parse_args(argv: list[str] | None = None) -> Any:
+    """The command line of the usage above (argparse: ``--help`` and bad choices exit before
+    any cluster starts)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        description="Run a pruned sweep on a (dask-jobqueue or local) cluster."
     )
-    print(store)
+    parser.add_argument("config", help="sweep config (.toml)")
+    parser.add_argument("store", nargs="?", default="results/jobqueue-example.zarr")
+    parser.add_argument("kind", nargs="?", default="local", choices=("local", "slurm", "pbs"))
+    parser.add_argument("via", nargs="?", default="api", choices=("api", "cli"))
+    return parser.parse_args(argv)
+
+
+if __name__ == "__main__":
+    args = parse_args()
+    print(main(args.config, args.store, kind=args.kind, via=args.via))

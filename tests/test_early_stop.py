@@ -83,3 +83,18 @@ def test_early_stop_changes_no_settled_cell(name):
     assert changed == dict.fromkeys(HOLDS, 0)
     assert saved[30] > 1.2
     assert saved[15] > saved[30]  # a shorter hold stops more runs sooner
+
+
+def test_an_early_stopped_run_does_not_keep_its_full_length_buffers():
+    cfg = load_sweep_config(CONFIGS / "schelleng-cello-d.toml").sim.replace_path(
+        "gesture.duration_s", 1.0
+    )
+    run = simulate(cfg)
+    full_n = round(cfg.gesture.duration_s * cfg.simulation.sample_rate_hz)
+    assert run.n_samples < full_n  # the default gesture holds Helmholtz and stops early
+    for name in ("bridge_force_n", "bow_velocity_m_s", "friction_force_n", "force_n"):
+        wave = getattr(run, name)
+        assert wave.size == run.n_samples and wave.base is None, name  # owns exactly its samples
+    kept = simulate(cfg, copy=False)  # what a sweep asks for: views, no copying
+    assert kept.bridge_force_n.base is not None
+    assert (kept.bridge_force_n == run.bridge_force_n).all()

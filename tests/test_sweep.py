@@ -99,8 +99,14 @@ def test_serial_sweep_writes_every_cell_in_place(tmp_path: Path) -> None:
 
 def test_a_swept_config_value_carries_its_units(tmp_path: Path) -> None:
     out = tmp_path / "z.zarr"
-    sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.string.z0_kg_s.values=[0.5]"])
-    assert xr.open_zarr(out)["string.z0_kg_s"].attrs["units"] == "kg s-1"
+    sweep(
+        SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.string.z0_kg_s.values=[0.5, 0.6]"]
+    )
+    ds = xr.open_zarr(out)
+    assert ds["string.z0_kg_s"].attrs["units"] == "kg s-1"
+    # a summary attribute that varies over the grid is left to the coordinate
+    assert "string_z0_kg_s" not in ds.attrs
+    assert ds.attrs["duration_s"] == load_sweep_config(SMOKE).sim.gesture.duration_s
     expected = {
         "gesture.duration_s": "s",
         "string.q_ref_hz": "Hz",
@@ -209,6 +215,42 @@ def test_bad_sources_are_input_errors(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="chunk_cells"):
         sweep(SMOKE, tmp_path / "s.zarr", workers=0, overrides=["sweep.chunk_cells=0"])
     assert not (tmp_path / "s.zarr").exists()
+
+
+def test_a_loaded_sweep_config_is_a_source(tmp_path: Path) -> None:
+    config = load_sweep_config(SMOKE, ["sweep.chunk_cells=2"])
+    by_path, by_config = tmp_path / "path.zarr", tmp_path / "config.zarr"
+    sweep(SMOKE, by_path, workers=0, cell_fn=toy_cell, overrides=["sweep.chunk_cells=2"])
+    sweep(config, by_config, workers=0, cell_fn=toy_cell)
+    a, b = xr.open_zarr(by_path), xr.open_zarr(by_config)
+    assert a.attrs["config_sha256"] == b.attrs["config_sha256"]
+    for name in schema.STORE_VARIABLES:
+        np.testing.assert_array_equal(a[name].values, b[name].values)
+    with pytest.raises(InputError, match="overrides"):
+        sweep(config, tmp_path / "o.zarr", workers=0, overrides=["grid.force.num=2"])
+    with pytest.raises(TypeError, match="SweepConfig"):
+        sweep(config.sim, tmp_path / "o.zarr", workers=0)
+    assert not (tmp_path / "o.zarr").exists()
+
+
+UNGUARDED_SCRIPT = """
+import playmap
+playmap.sweep({smoke!r}, {out!r}, workers=2, cell_fn=None)
+"""
+
+
+@pytest.mark.integration
+def test_a_script_without_the_main_guard_fails_at_once_and_says_why(tmp_path: Path) -> None:
+    script = tmp_path / "unguarded.py"
+    script.write_text(UNGUARDED_SCRIPT.format(smoke=str(SMOKE), out=str(tmp_path / "s.zarr")))
+    start = time.monotonic()
+    proc = subprocess.run(
+        [sys.executable, str(script)], capture_output=True, text=True, timeout=120
+    )
+    assert proc.returncode == 1
+    assert time.monotonic() - start < 60  # not the 300 s worker start timeout
+    last = proc.stderr.strip().splitlines()[-1]
+    assert "WorkerStartError" in last and 'if __name__ == "__main__"' in last
 
 
 def test_run_batch_marks_invalid_configs() -> None:
@@ -622,6 +664,17 @@ def test_jobqueue_example_runs_on_a_local_cluster(tmp_path: Path) -> None:
     assert schema.validate(ds) == []
     assert ds["regime"].shape == (2, 2) and ds["done"].values.all()
     assert ds.attrs["cells_failed"] == 0, ds.attrs["failures"]
+
+
+@pytest.mark.parametrize("args", [("--help",), ("c.toml", "s.zarr", "cloud")])
+def test_jobqueue_example_answers_help_and_bad_choices_without_a_cluster(args) -> None:
+    script = ROOT / "pipelines" / "jobqueue_example.py"
+    proc = subprocess.run(
+        [sys.executable, str(script), *args], capture_output=True, text=True, timeout=60
+    )
+    assert proc.returncode == (0 if args == ("--help",) else 2)
+    assert "usage: jobqueue_example.py" in proc.stdout + proc.stderr
+    assert "distributed" not in proc.stdout + proc.stderr  # no cluster started, no log
 
 
 def worker_killing_toy_cell(cell: Cell) -> dict[str, float | int]:

@@ -22,6 +22,8 @@ import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import IO, Any, TypeVar
 
+from playmap.errors import PlaymapError
+
 T = TypeVar("T")
 R = TypeVar("R")
 
@@ -108,6 +110,8 @@ def open_client(
     """
     from distributed import Client, LocalCluster
 
+    if not scheduler:
+        check_not_starting_as_a_worker()
     if scheduler:
         try:
             client = Client(scheduler)
@@ -153,13 +157,66 @@ WARMUP_PRELOAD = "playmap.warmup"
 WORKER_START_TIMEOUT_S = 300.0
 
 
+#: The hint for a script that starts a local cluster at import time: each spawned worker
+#: imports the script again, runs its work, and never starts.
+GUARD_HINT = (
+    'a script that runs playmap with local workers needs its work under if __name__ == "__main__":'
+)
+
+
+class WorkerStartError(PlaymapError):
+    """Local Dask workers failed to start (CLI exit code 1)."""
+
+
+def check_not_starting_as_a_worker() -> None:
+    """Refuse to start a local cluster from a process that is itself still starting.
+
+    A worker process is spawned: it imports the main script again, as ``__mp_main__``.
+    Without the ``__main__`` guard the script's sweep then runs again inside every worker
+    while it starts (``multiprocessing`` marks that phase with ``_inheriting``), and the
+    workers never come up. Raise :class:`WorkerStartError` there, so the worker fails at once
+    with the reason and the parent's :func:`wait_for_workers` stops waiting.
+    """
+    import multiprocessing
+
+    if getattr(multiprocessing.current_process(), "_inheriting", False):
+        raise WorkerStartError(
+            f"this process is a local worker still starting, not the main script: {GUARD_HINT}"
+        )
+
+
 def wait_for_workers(client: Any | None) -> None:
     """Block until a local cluster's requested workers are up (no-op for the serial fallback
-    and for an existing cluster, whose workers may come and go). ``distributed``'s
-    ``WorkerStartTimeoutError`` after :data:`WORKER_START_TIMEOUT_S`."""
+    and for an existing cluster, whose workers may come and go).
+
+    Raises :class:`WorkerStartError` as soon as a worker process has failed to start, and
+    ``distributed``'s ``WorkerStartTimeoutError`` after :data:`WORKER_START_TIMEOUT_S`.
+    """
     cluster = getattr(client, "cluster", None)
-    if cluster is not None and getattr(cluster, "worker_spec", None):
-        client.wait_for_workers(len(cluster.worker_spec), timeout=WORKER_START_TIMEOUT_S)
+    if cluster is None or not getattr(cluster, "worker_spec", None):
+        return
+    deadline = time.monotonic() + WORKER_START_TIMEOUT_S
+    while True:
+        try:
+            client.wait_for_workers(len(cluster.worker_spec), timeout=WORKER_POLL_S)
+            return
+        except TimeoutError:
+            failed = [
+                name
+                for name, worker in list(cluster.workers.items())
+                if getattr(getattr(worker, "status", None), "name", "") == "failed"
+            ]
+            if failed:
+                raise WorkerStartError(
+                    f"{len(failed)} of {len(cluster.worker_spec)} local Dask workers failed "
+                    f"to start (their error is above); {GUARD_HINT}"
+                ) from None
+            if time.monotonic() > deadline:
+                raise
+
+
+#: How often :func:`wait_for_workers` looks for a worker that failed to start, s.
+WORKER_POLL_S = 0.5
 
 
 #: glibc allocator settings of the local workers (set before they spawn). distributed's default

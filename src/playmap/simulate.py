@@ -228,7 +228,7 @@ def with_record(inputs: KernelInputs, record: str) -> KernelInputs:
     return inputs._replace(ints=ints)
 
 
-def simulate(config: SimConfig, *, record: str = "all") -> Run:
+def simulate(config: SimConfig, *, record: str = "all", copy: bool = True) -> Run:
     """Simulate one bowing gesture with the MSW travelling-wave model.
 
     Parameters
@@ -241,6 +241,10 @@ def simulate(config: SimConfig, *, record: str = "all") -> Run:
         velocity, friction force and stick/slip state are left out (the base model's loop
         then skips storing them, about 15 % faster; ``Run`` holds them empty). Sweeps and
         ``diagnose`` use ``"bridge"``: they classify from the bridge force alone.
+    copy
+        Copy the waveforms of a run that stopped early, so that the ``Run`` does not keep
+        the kernel's full-length buffers alive (a 2 s run at 88.2 kHz holds about 3 MB of
+        them). Sweeps, which classify the run and drop it, pass ``False``.
 
     Returns
     -------
@@ -261,19 +265,22 @@ def simulate(config: SimConfig, *, record: str = "all") -> Run:
         )
     n = status
     n_all = n if record == "all" else 0  # what only "all" records
+    # A view of the first n samples keeps the whole buffer alive; copy when that wastes it.
+    stopped_early = n < inputs.bow_force_n.size
+    head = (lambda a, k: a[:k].copy()) if copy and stopped_early else (lambda a, k: a[:k])
     return Run(
         config=config,
         sample_rate_hz=inputs.sample_rate_hz,
         f0_hz=inputs.f0_hz,
         z0_kg_s=inputs.z0_kg_s,
-        bridge_force_n=out["bridge"][:n],
-        bow_velocity_m_s=out["v"][:n_all],
-        friction_force_n=out["f"][:n_all],
+        bridge_force_n=head(out["bridge"], n),
+        bow_velocity_m_s=head(out["v"], n_all),
+        friction_force_n=head(out["f"], n_all),
         stuck=out["stuck"][:n_all].astype(bool),
-        temperature_c=out["temp"][:n] if out["temp"].size else None,
-        hair_deflection_m=out["hair"][:n] if out["hair"].size else None,
-        bow_speed_m_s=inputs.bow_speed_m_s[:n],
-        force_n=inputs.bow_force_n[:n],
+        temperature_c=head(out["temp"], n) if out["temp"].size else None,
+        hair_deflection_m=head(out["hair"], n) if out["hair"].size else None,
+        bow_speed_m_s=head(inputs.bow_speed_m_s, n),
+        force_n=head(inputs.bow_force_n, n),
         n_samples=n,
     )
 

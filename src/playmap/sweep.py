@@ -21,6 +21,7 @@ the store: a resumed store equals one written in one go.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import math
 import time
@@ -69,7 +70,8 @@ def evaluate_cell(cell: Cell) -> dict[str, Any]:
     from playmap.classify.regimes import classify_run
     from playmap.simulate import simulate
 
-    run = simulate(cell.config, record="bridge")  # classified from the bridge force alone
+    # classified from the bridge force alone, then dropped: no need to copy an early stop's
+    run = simulate(cell.config, record="bridge", copy=False)
     values = dict(classify_run(run).as_dict())
     values["samples_simulated"] = int(run.n_samples)
     return values
@@ -237,7 +239,7 @@ class SweepSummary:
 
 
 def sweep(
-    source: str | Path,
+    source: str | Path | SweepConfig,
     out: str | Path,
     *,
     overrides: Sequence[str] = (),
@@ -254,7 +256,8 @@ def sweep(
     Parameters
     ----------
     source
-        A sweep config (``.toml``) or a recorded-run session folder.
+        A sweep config (``.toml``), a recorded-run session folder, or a
+        :class:`~playmap.config.SweepConfig` already loaded (``overrides`` then do not apply).
     out
         The zarr store to write (``shared/spec/results.md``).
     overrides
@@ -296,7 +299,7 @@ def sweep(
 
 
 def run_sweep(
-    source: str | Path,
+    source: str | Path | SweepConfig,
     out: str | Path,
     *,
     overrides: Sequence[str] = (),
@@ -309,9 +312,30 @@ def run_sweep(
     z0_kg_s: float | None = None,
 ) -> SweepSummary:
     """:func:`sweep`, returning a :class:`SweepSummary` (used by the command line)."""
-    source = Path(source)
     if workers is not None and workers < 0:
         raise InputError("--workers", "must be >= 0")
+    if workers != 0 and not scheduler:
+        from playmap.executor import check_not_starting_as_a_worker
+
+        check_not_starting_as_a_worker()  # before the store's lock is taken
+    if isinstance(source, SweepConfig):
+        if overrides:
+            raise InputError(
+                "overrides", "apply to a config file; a loaded SweepConfig is already built"
+            )
+        _no_session_options(f0_hz, z0_kg_s)
+        return sweep_config(
+            source,
+            out,
+            workers=workers,
+            scheduler=scheduler,
+            overwrite=overwrite,
+            progress=progress,
+            cell_fn=cell_fn,
+        )
+    if not isinstance(source, (str, Path)):
+        raise TypeError(f"source must be a path or a SweepConfig, not {type(source).__name__}")
+    source = Path(source)
     if source.is_dir():
         if overrides:
             raise InputError("--set", "overrides apply to config files, not to session folders")
@@ -325,11 +349,7 @@ def run_sweep(
             f0_hz=f0_hz,
             z0_kg_s=z0_kg_s,
         )
-    for option, value in (("--f0-hz", f0_hz), ("--z0-kg-s", z0_kg_s)):
-        if value is not None:
-            raise InputError(
-                option, "applies to session folders; for a config use --set string.f0_hz=..."
-            )
+    _no_session_options(f0_hz, z0_kg_s)
     if not source.exists():
         raise InputError(str(source), "does not exist (give a .toml sweep config or a session)")
     if source.suffix.lower() != ".toml":
@@ -344,6 +364,16 @@ def run_sweep(
         progress=progress,
         cell_fn=cell_fn,
     )
+
+
+def _no_session_options(f0_hz: float | None, z0_kg_s: float | None) -> None:
+    """Refuse ``--f0-hz``/``--z0-kg-s`` for a config: they stand in for a session's
+    ``instrument.toml``."""
+    for option, value in (("--f0-hz", f0_hz), ("--z0-kg-s", z0_kg_s)):
+        if value is not None:
+            raise InputError(
+                option, "applies to session folders; for a config use --set string.f0_hz=..."
+            )
 
 
 def sweep_options(config: SweepConfig) -> dict[str, Any]:
@@ -366,6 +396,26 @@ def sweep_options(config: SweepConfig) -> dict[str, Any]:
     return {"chunk_cells": chunk_cells}
 
 
+def _summary_attrs(grid: SweepGrid) -> dict[str, float]:
+    """f0 (Hz), Z0 (kg/s), sample rate (Hz) and duration (s) of the grid's runs, each left out
+    where it varies over the grid (a swept parameter, or one derived from it: the coordinate
+    says it then). Compared at the grid's corners, as :meth:`SweepGrid.check_corners` builds."""
+
+    def summary(sim: Any) -> dict[str, float]:
+        return {
+            "string_f0_hz": sim.string.fundamental_hz,
+            "string_z0_kg_s": sim.string.impedance_kg_s,
+            "sample_rate_hz": sim.simulation.sample_rate_hz,
+            "duration_s": sim.gesture.duration_s,
+        }
+
+    base = summary(grid.base)
+    corners = itertools.product(*({0, n - 1} for n in grid.shape))
+    for values in [summary(grid.config_at(tuple(index))) for index in corners]:
+        base = {k: v for k, v in base.items() if k in values and math.isclose(values[k], v)}
+    return base
+
+
 def grid_attrs(grid: SweepGrid) -> dict[str, Any]:
     """Dataset attributes of a grid store: the full resolved config, hash, versions, time."""
     from playmap import __version__
@@ -382,10 +432,7 @@ def grid_attrs(grid: SweepGrid) -> dict[str, Any]:
         "config_toml": grid.to_sweep_config().to_toml(),
         "config_json": json.dumps(grid.to_dict(), sort_keys=True),
         "fixed_parameters": json.dumps(grid.fixed_parameters(), sort_keys=True),
-        "string_f0_hz": sim.string.fundamental_hz,
-        "string_z0_kg_s": sim.string.impedance_kg_s,
-        "sample_rate_hz": sim.simulation.sample_rate_hz,
-        "duration_s": sim.gesture.duration_s,
+        **_summary_attrs(grid),
         "friction_law": sim.friction.law,
         "effects_enabled": " ".join(sim.effects.enabled_names()),
         "cells_total": grid.size,

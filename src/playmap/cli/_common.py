@@ -19,7 +19,7 @@ SchedulerOption = Annotated[
     typer.Option(
         "--scheduler",
         help="Address of an existing Dask scheduler (tcp://host:8786) to use instead of "
-        "a local cluster.",
+        "a local cluster; --workers is then ignored.",
         show_default=False,
     ),
 ]

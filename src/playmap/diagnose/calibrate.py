@@ -265,7 +265,9 @@ def simulate_features(
     out: list[tuple[int, RunFeatures | None]] = []
     for index, spec in items:
         try:
-            run = simulate(dataclasses.replace(config, gesture=spec.gesture()), record="bridge")
+            run = simulate(
+                dataclasses.replace(config, gesture=spec.gesture()), record="bridge", copy=False
+            )
             force = through_sensor(run.bridge_force_n, run.sample_rate_hz, sensor)
             feats: RunFeatures | None = extract_features(
                 force, run.sample_rate_hz, f0_hz, spec.beta, spec.force_n, fcfg
