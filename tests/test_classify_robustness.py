@@ -32,6 +32,9 @@ ITEMS: dict[str, SensorModel] = {
     "lowpass_5khz": SensorModel(cutoff_hz=5000.0),
     "hum_50hz": SensorModel(hum_hz=50.0, hum_rms_ratio=0.1, hum_harmonics=(1.0, 0.5, 0.3)),
     "hum_60hz": SensorModel(hum_hz=60.0, hum_rms_ratio=0.1, hum_harmonics=(1.0, 0.5, 0.3)),
+    # hum at a subharmonic of f0 (50 Hz is 0.34 f0 of the cello D) repeats every 3 periods
+    "hum_at_f0_over_3": SensorModel(hum_hz=146.8 / 3, hum_rms_ratio=0.1),
+    "hum_at_f0_over_2": SensorModel(hum_hz=146.8 / 2, hum_rms_ratio=0.1),
     "gain_x10": SensorModel(gain=10.0),
     "gain_div10": SensorModel(gain=0.1),
     "inverted": SensorModel(invert=True),

@@ -433,7 +433,7 @@ def test_f0_and_z0_can_be_given_where_instrument_toml_has_none(tmp_path, monkeyp
 
     folder = _two_runs(tmp_path, instrument=None)
     _no_simulation(monkeypatch)
-    with pytest.raises(InputError, match=r"f0_hz is not given.*--f0-hz"):
+    with pytest.raises(InputError, match=r"does not exist, so f0_hz is not given.*--f0-hz"):
         diagnose(folder, tmp_path / "r.json", workers=0)
     # with both values the session is read and the work starts (here: the simulation stub)
     with pytest.raises(AssertionError, match="simulated before validating"):

@@ -110,7 +110,7 @@ def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
     folder = write_session(
         tmp_path, runs3()[:1], instrument=None, sample_rate_hz=FS, duration_s=0.12
     )  # 0.12 s: 10 periods of the 98 Hz string given below
-    with pytest.raises(InputError, match="f0_hz is not given") as info:
+    with pytest.raises(InputError, match="does not exist, so f0_hz is not given") as info:
         read_session(folder)
     assert "instrument.toml" in info.value.source
     s = read_session(folder, f0_hz=98.0, z0_kg_s=1.09)
@@ -122,6 +122,8 @@ def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
     assert s.f0_hz == 146.8  # the file wins; the argument only fills the gap
     assert s.z0_kg_s == 0.6
     assert s.instrument["bow"] == {"hair": "horse"}
+    with pytest.raises(InputError, match=r"z0_kg_s is not given: put it under \[string\]"):
+        read_session(folder)  # the file exists but lacks the key
     (folder / "instrument.toml").write_text("[string]\nf0_hz = -1\nz0_kg_s = 0.5\n")
     with pytest.raises(InputError, match="f0_hz must be a finite number > 0"):
         read_session(folder)

@@ -124,7 +124,23 @@ def variable_attrs(name: str) -> dict[str, Any]:
     if name == "regime":
         return regime_attrs()
     _dtype, units, long_name = VARIABLES[name]
-    return {"units": units, "long_name": long_name}
+    attrs = {"units": units, "long_name": long_name}
+    if name in COMMENTS:
+        attrs["comment"] = COMMENTS[name]
+    return attrs
+
+
+_PRE_HELMHOLTZ_COMMENT = (
+    "established (the classifier's defaults): at least 5 slip intervals in a row within 3% of "
+    "the period, to the end of the record; NaN where it never is, including a run whose "
+    "steady regime is helmholtz by the majority of its last 10 periods but breaks within its "
+    "last 5"
+)
+#: Notes on how to read a variable, as its ``comment`` attribute (CF).
+COMMENTS = {
+    "pre_helmholtz_periods": _PRE_HELMHOLTZ_COMMENT,
+    "pre_helmholtz_s": _PRE_HELMHOLTZ_COMMENT,
+}
 
 
 # --------------------------------------------------------------------------------------------

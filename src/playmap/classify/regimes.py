@@ -8,6 +8,7 @@ See ``docs/design/classifier.md`` for the rules and their reasons.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
@@ -55,8 +56,9 @@ class ClassifierConfig:
         periods, m <= 12 (multiple slipping near the bridge reaches about 1/(3 beta) slips per
         period), p <= 3 (ALF at 2T, 3T).
     major_fraction : a major slip is at least half as strong as the strongest nearby; when
-        the weak slips come and go, periodic major slips with at least half a slip per period
-        more in all make multiple slipping (double_slip), not raucous motion: 0.5.
+        the weak slips come and go, periodic major slips make multiple slipping (double_slip),
+        not raucous motion, however few the weak ones: 0.5 (a weak secondary slip at the
+        threshold is seen in some periods only, and periodic main slips are not aperiodic).
     min_final_helmholtz_periods : K, Helmholtz is "established" only if the final unbroken run
         of Helmholtz periods is at least K long (physics.md §6: K about 3-5): 5.
     drop_window_periods, drop_window_min_s : step-filter half-width when beta is unknown:
@@ -94,6 +96,13 @@ class ClassifierConfig:
         bridge-force drop of a slip over the main drop follows its slid distance over the main
         slip's, so one fraction makes both paths count the same slips. Without the sliding
         speed the slip duration stands in for the distance.
+    subharmonic_margin : a slip pattern over p > 1 periods with a whole number (>= 2) of
+        slips per period is multiple slipping, not a subharmonic, when the signal repeats after
+        one period nearly as well as after p (its correlation at one period at most this much
+        lower): 0.05. A disturbance near a subharmonic of f0 (50 Hz mains hum is 0.34 f0 of a
+        cello D) jitters weak slips' times with a p-period cycle, while the string's own
+        motion keeps the one-period repeat; a real period doubling or tripling changes the
+        waveform from period to period far more.
     min_stick_periods : stick/slip path: sticks shorter than this inside a slip do not split
         it: 0.005 (one or two samples: flicker of the friction solve). With beta given, slips
         starting within the step window (beta T) of the previous one are also one slip (a
@@ -120,6 +129,7 @@ class ClassifierConfig:
     min_slip_periods: float = 0.005
     min_slip_fraction: float = 0.15
     min_stick_periods: float = 0.005
+    subharmonic_margin: float = 0.05
 
     def __post_init__(self) -> None:
         counts = {
@@ -158,7 +168,7 @@ class ClassifierConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0.0):
                 raise ValueError(f"{name} must be a finite number > 0, got {value!r}")
-        for name in ("min_drop_scale", "min_drop_ratio"):
+        for name in ("min_drop_scale", "min_drop_ratio", "subharmonic_margin"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value >= 0.0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
@@ -277,7 +287,8 @@ def classify_slip_times(
     f0_hz : nominal fundamental, Hz.
     relative : each slip's strength over the strongest nearby (1 for the main slips); with it,
         a steady window whose weak slips come and go is judged on its major slips
-        (``relative >= major_fraction``) before being called aperiodic.
+        (``relative >= major_fraction``) before being called aperiodic: periodic major slips
+        with weak ones between them are multiple slipping.
     """
     t = np.asarray(slip_s, dtype=np.float64)
     nan = math.nan
@@ -298,10 +309,14 @@ def classify_slip_times(
     if pattern is None and relative is not None:
         major = np.asarray(relative)[k0:] >= config.major_fraction
         pattern = find_pattern(t[k0:][major], f0_hz, config)
-        # periodic main slips with weak slips coming and going: multiple slipping if the
-        # weak ones add at least half a slip per period, else not periodic enough
+        # main slips periodic at one period with weak slips coming and going: multiple
+        # slipping (secondary slips near the threshold are seen in some periods only). Main
+        # slips periodic over p > 1 periods make it only if the weak ones add at least half a
+        # slip per period; else the motion is not periodic enough to call.
         multiple = pattern is not None and (
-            pattern.slips > pattern.periods or rate >= pattern.slips / pattern.periods + 0.5
+            pattern.periods == 1
+            or pattern.slips > pattern.periods
+            or rate >= pattern.slips / pattern.periods + 0.5
         )
         if not multiple:
             pattern = None
@@ -326,6 +341,27 @@ def classify_slip_times(
             pre_s = float(t[start] - t[0])
             pre_periods = pre_s * f0_hz
     return _SlipJudgement(regime, spp, pre_periods, pre_s, first, f0_est, pattern_period_s, steady)
+
+
+def _whole_period_multiple_slipping(
+    judged: _SlipJudgement, signal: np.ndarray, sample_rate_hz: float, config: ClassifierConfig
+) -> _SlipJudgement:
+    """A subharmonic slip pattern of a whole number (>= 2) of slips per period, relabelled
+    double slip (with a one-period pattern) when ``signal`` repeats after one period within
+    ``config.subharmonic_margin`` of how well it repeats after the pattern's p periods."""
+    if judged.regime is not Regime.subharmonic or not math.isfinite(judged.f0_estimated_hz):
+        return judged
+    period_s = 1.0 / judged.f0_estimated_hz
+    spp = judged.slips_per_period
+    if spp < 2.0 or abs(spp - round(spp)) > 1e-6:
+        return judged
+    one = periodicity_score(signal, sample_rate_hz, period_s, config.steady_periods)
+    whole = periodicity_score(
+        signal, sample_rate_hz, judged.pattern_period_s, config.steady_periods
+    )
+    if not (one >= whole - config.subharmonic_margin):
+        return judged
+    return dataclasses.replace(judged, regime=Regime.double_slip, pattern_period_s=period_s)
 
 
 def drop_window_s(f0_hz: float, beta: float | None, config: ClassifierConfig) -> float:
@@ -443,6 +479,7 @@ def _classify_bridge(
         drop_ratio = float(np.median(det.drop[judged.steady])) / helmholtz_drop
     else:
         drop_ratio = math.nan
+    judged = _whole_period_multiple_slipping(judged, det.drop_signal, sample_rate_hz, cfg)
     periodicity = periodicity_score(
         det.drop_signal, sample_rate_hz, judged.pattern_period_s, cfg.steady_periods
     )
@@ -499,8 +536,10 @@ def classify_stick_slip(
     judged = classify_slip_times(
         slips.slip_s, st.size / sample_rate_hz, f0_hz, cfg, relative=slips.relative
     )
+    state = st.astype(np.float64)
+    judged = _whole_period_multiple_slipping(judged, state, sample_rate_hz, cfg)
     periodicity = periodicity_score(
-        st.astype(np.float64), sample_rate_hz, judged.pattern_period_s, cfg.steady_periods
+        state, sample_rate_hz, judged.pattern_period_s, cfg.steady_periods
     )
     return _assemble(judged, periodicity, math.nan)
 

@@ -404,6 +404,12 @@ def _instrument_value(
     if value is None:
         value = fallback
         source, where = option, "argument"
+        if value is None and not toml.exists():
+            raise InputError(
+                str(toml),
+                f"does not exist, so {key} is not given: write it under [string] there "
+                f"or pass {option}",
+            )
         if value is None:
             raise InputError(
                 str(toml),
