@@ -1044,3 +1044,70 @@ def test_a_calibration_never_ends_worse_than_the_nominal_model():
     assert cal.config.friction == ev.base.friction
     assert cal.params["mu_s"] == pytest.approx(0.8) and cal.params["mu_d"] == pytest.approx(0.3)
     assert "nominal model fits better" in cal.stages[-1]
+
+
+def test_a_fit_at_the_edge_of_its_range_is_flagged():
+    from playmap.diagnose.calibrate import Param, ParamSpace
+    from playmap.diagnose.search import params_at_bounds
+
+    space = ParamSpace(
+        "torsion",
+        (
+            Param("speed_ratio", "effects.torsion.speed_ratio", 4.0, 8.0),
+            Param("q", "effects.torsion.q", 3.0, 300.0, log=True),
+        ),
+    )
+    inside = np.array([6.0, 1.5])
+    assert params_at_bounds(space, inside) == []
+    at_low = np.array([4.001, np.log10(299.0)])  # 4.001 of 4..8; 299 of 3..300 (log)
+    assert params_at_bounds(space, at_low) == ["speed_ratio", "q"]
+
+
+def _summary_report(**changes):
+    from playmap.diagnose.report import Report
+
+    fields = {
+        "session": "s",
+        "metric": "m",
+        "error_nominal": 0.5,
+        "error_before": 0.4,
+        "error_before_fit": 0.38,
+        "error_after": 0.2,
+        "best_effect": "torsion",
+        "effect_params": {"speed_ratio": 4.001},
+        "base_params": {},
+        "calibrated_params": {"mu_s": 0.8},
+        "candidates": [
+            {
+                "effect": "torsion",
+                "error_after": 0.2,
+                "improvement": 0.2,
+                "improvement_se": 0.01,
+                "params": {"speed_ratio": 4.001, "q": 20.0},
+                "at_bounds": ["speed_ratio"],
+            }
+        ],
+        "components_before": {"steady_shape": 0.3, "regime": 0.25},
+        "components_after": {"steady_shape": 0.1, "regime": 0.75},
+        "removed": [],
+        "worsened": [{"component": "regime", "before": 0.25, "after": 0.75}],
+        "noise": {},
+        "decision": "d",
+        "weights": {"weights": {"steady_shape": 0.35, "regime": 0.0}},
+        "calibration_stages": [],
+        "runs": [],
+        "folds": [],
+        "timings_s": {},
+        "settings": {},
+    }
+    fields.update(changes)
+    return Report(**fields)
+
+
+def test_the_summary_flags_edge_fits_and_components_the_effect_made_worse():
+    text = _summary_report().summary_markdown()
+    assert "speed_ratio = 4.001*" in text and "q = 20*" not in text
+    assert "at an edge of its search range" in text
+    assert "Made worse by the chosen effect: regime (0.250 → 0.750, weight 0" in text
+    quiet = _summary_report(worsened=[], candidates=[]).summary_markdown()
+    assert "Made worse" not in quiet and "edge of its search range" not in quiet

@@ -61,6 +61,9 @@ __all__ = ["Report", "diagnose", "improved_sweep_toml"]
 
 #: A component counts as removed when the chosen effect lowers it by this share or more.
 REMOVED_SHARE = 0.3
+#: A component counts as made worse when the chosen effect raises its mean (0..1) by this
+#: much or more: 0.1, e.g. the regime disagreeing on 2 more runs of 16.
+WORSENED_BY = 0.1
 #: Stage 1 of the calibration: points of the mu_s grid.
 CALIBRATION_GRID_POINTS = 9
 #: Re-simulations of the calibrated model with tiny perturbations (the noise spread).
@@ -540,6 +543,13 @@ def diagnose(
             and mean_before[c] > 0
             and mean_before[c] - mean_after[c] >= REMOVED_SHARE * mean_before[c]
         ]
+        # what the chosen effect made worse, whatever its weight (regime and pre-Helmholtz
+        # agreement weigh nothing in the combined error, but a user must hear of them)
+        worsened = [
+            {"component": c, "before": mean_before[c], "after": mean_after[c]}
+            for c in COMPONENTS
+            if chosen is not None and mean_after[c] - mean_before[c] >= WORSENED_BY
+        ]
         # regimes of the simulations, by the project's classifier (as the recordings were)
         traces: list[Trace] = []
         regimes_before: list[str] = []
@@ -635,6 +645,7 @@ def diagnose(
             "components": component_means(r.components),
             "fold_params": r.fold_params,
             "evaluations": r.evaluations,
+            "at_bounds": r.at_bounds,
         }
         for r in results
     ]
@@ -653,6 +664,7 @@ def diagnose(
         components_before=mean_before,
         components_after=mean_after,
         removed=removed,
+        worsened=worsened,
         noise={
             "threshold": decision.threshold,
             "perturbation_sd": noise.perturbation_sd,

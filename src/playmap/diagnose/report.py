@@ -93,6 +93,7 @@ class Report:
     components_before: dict[str, float]
     components_after: dict[str, float]
     removed: list[dict[str, Any]]
+    worsened: list[dict[str, Any]]
     noise: dict[str, Any]
     decision: str
     weights: dict[str, Any]
@@ -117,6 +118,7 @@ class Report:
                 "candidates": self.candidates,
                 "components": {"before": self.components_before, "after": self.components_after},
                 "removed_components": self.removed,
+                "worsened_components": self.worsened,
                 "error_nominal": self.error_nominal,
                 "error_before_fit": self.error_before_fit,
                 "calibration": {
@@ -163,12 +165,23 @@ class Report:
             "| effect | error after | improvement | ± SE | parameters |",
             "| --- | --- | --- | --- | --- |",
         ]
+        at_bound = False
         for c in self.candidates:
-            params = ", ".join(f"{k} = {_fmt(v)}" for k, v in c["params"].items())
+            edge = set(c.get("at_bounds", ()))
+            at_bound = at_bound or bool(edge & set(c["params"]))
+            params = ", ".join(
+                f"{k} = {_fmt(v)}" + ("*" if k in edge else "") for k, v in c["params"].items()
+            )
             lines.append(
                 f"| {c['effect']} | {c['error_after']:.4f} | {c['improvement']:+.4f} | "
                 f"{c['improvement_se']:.4f} | {params} |"
             )
+        if at_bound:
+            lines += [
+                "",
+                "\\* at an edge of its search range: the best value may lie beyond it, so it "
+                "is a limit, not an estimate.",
+            ]
         lines += [
             "",
             "## Residual components (mean over runs, 0..1)",
@@ -187,6 +200,22 @@ class Report:
                 + ", ".join(
                     f"{r['component']} ({r['before']:.3f} → {r['after']:.3f})" for r in self.removed
                 ),
+            ]
+        if self.worsened:
+            lines += [
+                "",
+                "Made worse by the chosen effect: "
+                + ", ".join(
+                    f"{r['component']} ({r['before']:.3f} → {r['after']:.3f}"
+                    + (
+                        ", weight 0: not in the combined error)"
+                        if not weights.get(r["component"], 0)
+                        else ")"
+                    )
+                    for r in self.worsened
+                )
+                + ". An effect that lowers the combined error while it makes these worse may "
+                "stand in for a difference the model lacks rather than be it.",
             ]
         rolloff = self.settings.get("sensor_rolloff_hz", {})
         if any(v is not None for v in rolloff.values()):
@@ -208,7 +237,8 @@ class Report:
                 + (
                     "from instrument.toml (" + ", ".join(declared) + ")"
                     if declared
-                    else "the model's defaults (instrument.toml may give q_first, q_ref)"
+                    else "the model's defaults (instrument.toml may give q_first, q_ref and "
+                    "q_ref_hz under [string])"
                 )
                 + ".",
             ]

@@ -311,6 +311,9 @@ class CandidateResult:
     config : the chosen fit as a config.
     evaluations : run simulations used.
     fold_params : every fold's fitted parameters.
+    at_bounds : names of the chosen fit's parameters (effect and base friction) that sit at
+        an edge of their search range (within :data:`AT_BOUND_SHARE` of it): the best fit
+        may lie outside the range, so that value is a limit, not an estimate.
     """
 
     effect: str
@@ -326,6 +329,23 @@ class CandidateResult:
     config: SimConfig
     evaluations: int
     fold_params: list[dict[str, float]] = field(default_factory=list)
+    at_bounds: list[str] = field(default_factory=list)
+
+
+#: A fitted coordinate within this share of its range from an edge is reported at that bound.
+AT_BOUND_SHARE = 0.01
+
+
+def params_at_bounds(space: ParamSpace, u: np.ndarray) -> list[str]:
+    """Names of the parameters of optimiser vector ``u`` within :data:`AT_BOUND_SHARE` of
+    their range's edge (in the optimiser's coordinate: log10 where the parameter is log)."""
+    out = []
+    for p, x in zip(space.params, u, strict=True):
+        lo, hi = p.bounds()
+        margin = AT_BOUND_SHARE * (hi - lo)
+        if x <= lo + margin or x >= hi - margin:
+            out.append(p.name)
+    return out
 
 
 def _training_runs(all_runs: tuple[int, ...], test: np.ndarray) -> tuple[int, ...]:
@@ -448,6 +468,7 @@ def try_candidate(
             {p.name: v for p, v in zip(space.params, space.values(x).values(), strict=True)}
             for x in fits
         ],
+        at_bounds=params_at_bounds(space, fits[best]),
     )
 
 
