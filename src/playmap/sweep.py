@@ -324,37 +324,30 @@ def run_sweep(
                 "overrides", "apply to a config file; a loaded SweepConfig is already built"
             )
         _no_session_options(f0_hz, z0_kg_s)
-        return sweep_config(
-            source,
-            out,
-            workers=workers,
-            scheduler=scheduler,
-            overwrite=overwrite,
-            progress=progress,
-            cell_fn=cell_fn,
-        )
-    if not isinstance(source, (str, Path)):
-        raise TypeError(f"source must be a path or a SweepConfig, not {type(source).__name__}")
-    source = Path(source)
-    if source.is_dir():
-        if overrides:
-            raise InputError("--set", "overrides apply to config files, not to session folders")
-        return sweep_session(
-            source,
-            out,
-            workers=workers,
-            scheduler=scheduler,
-            overwrite=overwrite,
-            progress=progress,
-            f0_hz=f0_hz,
-            z0_kg_s=z0_kg_s,
-        )
-    _no_session_options(f0_hz, z0_kg_s)
-    if not source.exists():
-        raise InputError(str(source), "does not exist (give a .toml sweep config or a session)")
-    if source.suffix.lower() != ".toml":
-        raise InputError(str(source), "must be a .toml sweep config or a session folder")
-    config = load_sweep_config(source, overrides)
+        config = source
+    else:
+        if not isinstance(source, (str, Path)):
+            raise TypeError(f"source must be a path or a SweepConfig, not {type(source).__name__}")
+        source = Path(source)
+        if source.is_dir():
+            if overrides:
+                raise InputError("--set", "overrides apply to config files, not to session folders")
+            return sweep_session(
+                source,
+                out,
+                workers=workers,
+                scheduler=scheduler,
+                overwrite=overwrite,
+                progress=progress,
+                f0_hz=f0_hz,
+                z0_kg_s=z0_kg_s,
+            )
+        _no_session_options(f0_hz, z0_kg_s)
+        if not source.exists():
+            raise InputError(str(source), "does not exist (give a .toml sweep config or a session)")
+        if source.suffix.lower() != ".toml":
+            raise InputError(str(source), "must be a .toml sweep config or a session folder")
+        config = load_sweep_config(source, overrides)
     return sweep_config(
         config,
         out,
