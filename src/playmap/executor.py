@@ -110,8 +110,6 @@ def open_client(
     """
     from distributed import Client, LocalCluster
 
-    if not scheduler:
-        check_not_starting_as_a_worker()
     if scheduler:
         try:
             client = Client(scheduler)
@@ -126,6 +124,7 @@ def open_client(
         finally:
             client.close()
         return
+    check_not_starting_as_a_worker()
     import dask
 
     n = workers if workers is not None else default_workers()

@@ -117,10 +117,14 @@ class SweepGrid:
         for flat, index in enumerate(itertools.product(*(range(n) for n in self.shape))):
             yield Cell(index=index, flat=flat, config=self.config_at(index))
 
+    def corner_indices(self) -> Iterator[tuple[int, ...]]:
+        """The grid index of every corner (each axis at its first or last value)."""
+        return itertools.product(*({0, n - 1} for n in self.shape))
+
     def check_corners(self) -> None:
         """Build the config of every corner of the grid, so that a combination of extreme values
         that no config accepts is refused before any work (raises :class:`InputError`)."""
-        for index in itertools.product(*({0, n - 1} for n in self.shape)):
+        for index in self.corner_indices():
             try:
                 self.config_at(tuple(index))
             except InputError as exc:

@@ -21,7 +21,6 @@ the store: a resumed store equals one written in one go.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import json
 import math
 import time
@@ -392,7 +391,7 @@ def sweep_options(config: SweepConfig) -> dict[str, Any]:
 def _summary_attrs(grid: SweepGrid) -> dict[str, float]:
     """f0 (Hz), Z0 (kg/s), sample rate (Hz) and duration (s) of the grid's runs, each left out
     where it varies over the grid (a swept parameter, or one derived from it: the coordinate
-    says it then). Compared at the grid's corners, as :meth:`SweepGrid.check_corners` builds."""
+    says it then). Compared at the grid's corners (:meth:`SweepGrid.corner_indices`)."""
 
     def summary(sim: Any) -> dict[str, float]:
         return {
@@ -403,9 +402,9 @@ def _summary_attrs(grid: SweepGrid) -> dict[str, float]:
         }
 
     base = summary(grid.base)
-    corners = itertools.product(*({0, n - 1} for n in grid.shape))
-    for values in [summary(grid.config_at(tuple(index))) for index in corners]:
-        base = {k: v for k, v in base.items() if k in values and math.isclose(values[k], v)}
+    for index in grid.corner_indices():
+        values = summary(grid.config_at(index))
+        base = {k: v for k, v in base.items() if math.isclose(values[k], v)}
     return base
 
 
