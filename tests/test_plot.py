@@ -83,20 +83,54 @@ def test_run_store_and_bad_stores():
 
 
 # ------------------------------------------------------------------ Schelleng lines
-def test_schelleng_lines_have_slopes_minus_one_and_minus_two_and_the_model_values():
-    ds = schelleng_ds(**{"friction.mu_s": 1.0, "friction.mu_d": 0.4})
+def test_schelleng_lines_for_the_hyperbolic_curve_take_the_drop_at_the_slip_speed():
+    # Schoonderwaldt, Guettler & Askenfelt 2008 (physics.md §4): the friction drop at the
+    # Helmholtz slip speed v_b / beta is dmu v_b / (v_b + beta v0)
+    ds = schelleng_ds(**{"friction.mu_s": 1.0, "friction.mu_d": 0.4, "friction.v0_m_s": 0.3})
+    fig = render(ds)
+    (fmax,) = lines_by_label(fig, "$F_{max}")
+    (fmin,) = lines_by_label(fig, "$F_{min}")
+    params = store_params(ds)
+    r = params.bridge_resistance_kg_s
+    assert f"R = {r:.3g} kg/s (bridge loss of the model at 2000 Hz)" in fmin.get_label()
+    for line, expected in (
+        (fmax, lambda b: 2 * 0.55 * (0.1 + b * 0.3) / (b * 0.6)),
+        (fmin, lambda b: 0.55**2 * (0.1 + b * 0.3) / (2 * r * b**2 * 0.6)),
+    ):
+        beta, force = np.asarray(line.get_xdata()), np.asarray(line.get_ydata())
+        np.testing.assert_allclose(force, expected(beta), rtol=1e-12)
+    # the drop at the slip speed is smaller than mu_s - mu_d: the lines lie above Schelleng's
+    assert loglog_slope(fmax) > -1.0 and loglog_slope(fmin) > -2.0
+
+
+def test_schelleng_lines_of_other_laws_have_slopes_minus_one_and_minus_two():
+    ds = schelleng_ds(**{"friction.law": "exponential"})
     fig = render(ds)
     (fmax,) = lines_by_label(fig, "$F_{max}")
     (fmin,) = lines_by_label(fig, "$F_{min}")
     assert loglog_slope(fmax) == pytest.approx(-1.0)
     assert loglog_slope(fmin) == pytest.approx(-2.0)
-    beta, force = fmax.get_xdata()[0], fmax.get_ydata()[0]
-    assert force == pytest.approx(2 * 0.55 * 0.1 / (beta * 0.6))  # 2 Z0 v_b / (beta dmu)
     params = store_params(ds)
-    r = params.bridge_resistance_kg_s
-    assert f"R = {r:.3g} kg/s" in fmin.get_label()
-    beta, force = fmin.get_xdata()[0], fmin.get_ydata()[0]
-    assert force == pytest.approx(0.55**2 * 0.1 / (2 * r * beta**2 * 0.6))
+    dmu = params.mu_s - params.mu_d
+    beta, force = fmax.get_xdata()[0], fmax.get_ydata()[0]
+    assert force == pytest.approx(2 * 0.55 * 0.1 / (beta * dmu))  # 2 Z0 v_b / (beta dmu)
+
+
+def test_the_bridge_resistance_is_taken_at_the_reference_frequency():
+    from playmap.config import load_config
+
+    string = load_config().string
+    l0, l2 = string.loss_coefficients()
+    loss_ref = l0 + l2 * (string.q_ref_hz / string.fundamental_hz) ** 2
+    params = store_params(schelleng_ds())
+    z0 = string.impedance_kg_s
+    assert params.bridge_resistance_kg_s == pytest.approx(
+        bridge_resistance_kg_s(z0, loss_ref, string.bridge_loss_share)
+    )
+    # the loss at f_ref is pi n_ref / Q_ref per round trip (Q 120 at 2 kHz: R about 6 kg/s)
+    n_ref = string.q_ref_hz / string.fundamental_hz
+    assert loss_ref == pytest.approx(math.pi * n_ref / string.reference_q)
+    assert 3.0 < params.bridge_resistance_kg_s < 12.0
 
 
 def test_lines_follow_the_store_not_a_default():
@@ -105,7 +139,7 @@ def test_lines_follow_the_store_not_a_default():
     fig = render(schelleng_ds(**{"gesture.bow_speed_m_s": 0.2}))
     (fmax,) = lines_by_label(fig, "$F_{max}")
     beta, force = fmax.get_xdata()[0], fmax.get_ydata()[0]
-    assert force == pytest.approx(2 * 0.55 * 0.2 / (beta * 0.5))
+    assert force == pytest.approx(2 * 0.55 * (0.2 + beta * 0.2) / (beta * 0.5))
 
 
 def test_bridge_resistance_reproduces_the_bridge_reflection():
@@ -141,7 +175,9 @@ def test_three_d_sweep_gives_one_panel_per_value_with_its_own_speed():
     assert len(fmax) == 3
     b0 = [ln.get_xdata()[0] for ln in fmax]
     f0 = [ln.get_ydata()[0] * b for ln, b in zip(fmax, b0, strict=True)]
-    np.testing.assert_allclose(np.array(f0) / f0[0], [1.0, 2.0, 4.0])  # F_max ∝ v_b
+    # F_max beta ∝ v_b + beta v0 (hyperbolic curve, v0 = 0.2 m/s)
+    u = np.array([0.05, 0.1, 0.2]) + np.array(b0) * 0.2
+    np.testing.assert_allclose(np.array(f0) / f0[0], u / u[0])
     titles = [ax.get_title() for ax in fig.axes if ax.get_title()]
     assert titles == ["$v_b$ = 0.05 m/s", "$v_b$ = 0.1 m/s", "$v_b$ = 0.2 m/s"]
 
@@ -299,13 +335,19 @@ def test_cli_bad_input_exits_2_with_one_line(tmp_path: Path):
         ((not_playmap, "--out", tmp_path / "a.png"), "not a playmap result store"),
         ((tmp_path / "plain", "--out", tmp_path / "a.png"), "not a zarr store"),
         ((good, "--out", tmp_path / "a.png", "--compare", tmp_path / "nope.zarr"), "nope.zarr"),
+        ((good, "--out", tmp_path / "plain.png"), "is a folder"),
+        ((good, "--out", good / "fig.png"), "inside the zarr store"),
+        ((good, "--out", tmp_path / "note.txt" / "fig.png"), "is a file, not a folder"),
     ]
+    (tmp_path / "plain.png").mkdir()
+    (tmp_path / "note.txt").write_text("x")
     for args, message in cases:
         result = run_plot(*args)
         assert result.exit_code == 2, (args, result.output)
         assert message in result.output
         assert result.output.count("\n") == 1
     assert not (tmp_path / "a.png").exists() and not (tmp_path / "a.jpg").exists()
+    assert not (good / "fig.png").exists() and not any((tmp_path / "plain.png").iterdir())
 
 
 def test_waveform_plot(tmp_path: Path):

@@ -45,12 +45,24 @@ class Diagram:
 
 
 def check_format(out: str | Path) -> Path:
-    """The figure path, refused unless its suffix is one of :data:`FORMATS`."""
+    """The figure path, refused unless its suffix is one of :data:`FORMATS`, it is not a
+    folder, and no folder above it is a file or a zarr store (a figure written into a store
+    would sit among its chunks). Missing folders above it are made when it is written."""
     p = Path(out)
     if p.suffix.lower() not in FORMATS:
         raise InputError(
             str(p), f"unknown figure format {p.suffix or '(no suffix)'!r}; use .png, .pdf or .svg"
         )
+    if p.is_dir():
+        raise InputError(str(p), "is a folder; give a figure file name")
+    for parent in p.parents:
+        if parent.is_file():
+            raise InputError(str(p), f"{parent} is a file, not a folder")
+        if parent.is_dir() and (
+            parent.suffix.lower() == ".zarr"
+            or any((parent / marker).exists() for marker in (".zgroup", "zarr.json"))
+        ):
+            raise InputError(str(p), f"lies inside the zarr store {parent}; write it elsewhere")
     return p
 
 

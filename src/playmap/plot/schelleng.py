@@ -1,14 +1,22 @@
 """Schelleng diagram: regime map over (beta, force) with Schelleng's bow-force limits.
 
-``F_max = 2 Z0 v_b / (beta (mu_s - mu_d))`` (slope -1 on log-log axes) and
-``F_min = Z0^2 v_b / (2 R beta^2 (mu_s - mu_d))`` (slope -2), physics.md §4. ``Z0``,
-``mu_s``, ``mu_d``, ``v_b`` and the bridge resistance ``R`` come from the configuration the
-store records in its attributes (``config_json``), so each figure shows its own model's lines.
+``F_max = 2 Z0 v_b / (beta dmu)`` and ``F_min = Z0^2 v_b / (2 R beta^2 dmu)``, physics.md §4.
+``Z0``, the friction curve, ``v_b`` and the bridge resistance ``R`` come from the configuration
+the store records in its attributes (``config_json``), so each figure shows its own model's
+lines.
 
-``R`` is the dashpot equivalent of the model's bridge loss: the string config gives a
-frequency-independent round-trip loss ``L0`` (nepers) of which ``bridge_loss_share`` is taken at
-the bridge, i.e. a bridge reflection ``g = exp(-share L0) = (R - Z0)/(R + Z0)``, so
-``R = Z0 (1 + g)/(1 - g)``.
+- ``dmu`` is the friction drop at the Helmholtz slip speed ``v_b / beta``. For the hyperbolic
+  curve it is ``(mu_s - mu_d) v_b / (v_b + beta v0)``, which gives Schoonderwaldt, Guettler and
+  Askenfelt's (2008) limits ``(2 Z0 / (mu_s - mu_d)) (v_b + beta v0) / beta`` and the same
+  factor on F_min (physics.md §4). For the other laws it is ``mu_s - mu_d``, Schelleng's
+  classic lines, with slopes -1 and -2 on log-log axes.
+- ``R`` is the dashpot equivalent of the model's bridge loss at the string's reference
+  frequency ``q_ref_hz``. The loss there is ``L0 + L2 (f_ref/f0)^2`` nepers per round trip, and
+  ``bridge_loss_share`` of it is taken at the bridge, so the bridge reflects
+  ``g = exp(-share loss) = (R - Z0)/(R + Z0)`` and ``R = Z0 (1 + g)/(1 - g)``. The Helmholtz
+  corner is broadband, and its rounding by the high-frequency loss sets the lower force limit
+  (``docs/design/kernel.md``, "Losses"). The frequency-independent part ``L0`` alone gives an R
+  about 80 times larger, and a line two decades under the map's lower edge.
 """
 
 from __future__ import annotations
@@ -44,7 +52,12 @@ class StoreParams:
     bow_speed_m_s, beta
         The fixed bow speed (m/s) and bow position of the config's gesture.
     bridge_resistance_kg_s
-        Dashpot equivalent R of the bridge loss, kg/s (None for a lossless bridge).
+        Dashpot equivalent R of the bridge loss at ``reference_hz``, kg/s (None for a
+        lossless bridge).
+    reference_hz
+        The frequency R is taken at (the string's ``q_ref_hz``), Hz.
+    v0_m_s
+        The hyperbolic curve's velocity scale, m/s; None for the other laws (classic lines).
     note
         Why values are missing, for the figure.
     """
@@ -56,6 +69,8 @@ class StoreParams:
     bow_speed_m_s: float | None = None
     beta: float | None = None
     bridge_resistance_kg_s: float | None = None
+    reference_hz: float | None = None
+    v0_m_s: float | None = None
     note: str = ""
 
     @property
@@ -66,17 +81,29 @@ class StoreParams:
     @property
     def fmax_label(self) -> str:
         """Legend text of the F_max line."""
+        if self.v0_m_s is not None:
+            return r"$F_{max} = 2Z_0(v_b + \beta v_0)/(\beta\Delta\mu)$"
         return r"$F_{max} = 2Z_0v_b/(\beta\Delta\mu)$"
 
     @property
     def fmin_label(self) -> str:
         """Legend text of the F_min line, with R."""
         r = self.bridge_resistance_kg_s
-        return (
-            r"$F_{min} = Z_0^2v_b/(2R\beta^2\Delta\mu)$"
-            + "\n"
-            + f"R = {r:.3g} kg/s (bridge loss of the model)"
+        where = f" at {self.reference_hz:.4g} Hz" if self.reference_hz else ""
+        formula = (
+            r"$F_{min} = Z_0^2(v_b + \beta v_0)/(2R\beta^2\Delta\mu)$"
+            if self.v0_m_s is not None
+            else r"$F_{min} = Z_0^2v_b/(2R\beta^2\Delta\mu)$"
         )
+        return formula + "\n" + f"R = {r:.3g} kg/s (bridge loss of the model{where})"
+
+    def speed_term(self, beta: Any, bow_speed_m_s: Any) -> np.ndarray:
+        """``v_b + beta v0`` for the hyperbolic curve (the friction drop at the slip speed
+        ``v_b / beta`` is ``dmu v_b / (v_b + beta v0)``), else ``v_b``; m/s."""
+        v = np.asarray(bow_speed_m_s, dtype=float)
+        if self.v0_m_s is None:
+            return v
+        return v + np.asarray(beta, dtype=float) * self.v0_m_s
 
     @property
     def summary(self) -> str:
@@ -112,10 +139,10 @@ def _config_mapping(attrs: dict[str, Any]) -> dict[str, Any] | None:
     return None
 
 
-def bridge_resistance_kg_s(z0_kg_s: float, loss_l0_np: float, bridge_share: float) -> float | None:
+def bridge_resistance_kg_s(z0_kg_s: float, loss_np: float, bridge_share: float) -> float | None:
     """Dashpot resistance R, kg/s, whose reflection ``(R - Z0)/(R + Z0)`` equals the bridge's
-    share of the round-trip loss ``exp(-share L0)``; None for a lossless bridge."""
-    g = math.exp(-bridge_share * loss_l0_np)
+    share of the round-trip loss ``exp(-share loss)``; None for a lossless bridge."""
+    g = math.exp(-bridge_share * loss_np)
     if g >= 1.0:
         return None
     return z0_kg_s * (1.0 + g) / (1.0 - g)
@@ -150,16 +177,20 @@ def store_params(ds: xr.Dataset) -> StoreParams:
         sim = build(SimConfig, body)
     except (InputError, TypeError, ValueError) as exc:
         return StoreParams(note=f"model config in the store could not be read ({exc})")
-    l0, _l2 = sim.string.loss_coefficients()
+    l0, l2 = sim.string.loss_coefficients()
     z0 = sim.string.impedance_kg_s
+    f0, f_ref = sim.string.fundamental_hz, sim.string.q_ref_hz
+    loss_ref = l0 + l2 * (f_ref / f0) ** 2
     return StoreParams(
         z0_kg_s=z0,
         mu_s=sim.friction.static_mu,
         mu_d=sim.friction.dynamic_mu,
-        f0_hz=sim.string.fundamental_hz,
+        f0_hz=f0,
         bow_speed_m_s=fixed_speed if fixed_speed is not None else sim.gesture.bow_speed_m_s,
         beta=fixed_beta if fixed_beta is not None else sim.gesture.beta,
-        bridge_resistance_kg_s=bridge_resistance_kg_s(z0, l0, sim.string.bridge_loss_share),
+        bridge_resistance_kg_s=bridge_resistance_kg_s(z0, loss_ref, sim.string.bridge_loss_share),
+        reference_hz=f_ref,
+        v0_m_s=sim.friction.v0_m_s if sim.friction.law == "hyperbolic" else None,
     )
 
 
@@ -170,19 +201,24 @@ def _scalar_coord(ds: xr.Dataset, name: str) -> float | None:
 
 
 def f_max_n(params: StoreParams, beta: Any, bow_speed_m_s: Any) -> np.ndarray:
-    """Schelleng's maximum bow force, N: ``2 Z0 v_b / (beta (mu_s - mu_d))``."""
+    """Schelleng's maximum bow force, N: ``2 Z0 u / (beta (mu_s - mu_d))`` with
+    ``u = v_b + beta v0`` for the hyperbolic curve, else ``v_b``
+    (:meth:`StoreParams.speed_term`)."""
     assert params.z0_kg_s is not None and params.mu_s is not None and params.mu_d is not None
     dmu = params.mu_s - params.mu_d
-    return np.asarray(2.0 * params.z0_kg_s * np.asarray(bow_speed_m_s) / (np.asarray(beta) * dmu))
+    u = params.speed_term(beta, bow_speed_m_s)
+    return np.asarray(2.0 * params.z0_kg_s * u / (np.asarray(beta) * dmu))
 
 
 def f_min_n(params: StoreParams, beta: Any, bow_speed_m_s: Any) -> np.ndarray:
-    """Schelleng's minimum bow force, N: ``Z0^2 v_b / (2 R beta^2 (mu_s - mu_d))``."""
+    """Schelleng's minimum bow force, N: ``Z0^2 u / (2 R beta^2 (mu_s - mu_d))``, ``u`` as in
+    :func:`f_max_n`."""
     assert params.z0_kg_s is not None and params.mu_s is not None and params.mu_d is not None
     assert params.bridge_resistance_kg_s is not None
     dmu = params.mu_s - params.mu_d
     z0, r = params.z0_kg_s, params.bridge_resistance_kg_s
-    return np.asarray(z0**2 * np.asarray(bow_speed_m_s) / (2.0 * r * np.asarray(beta) ** 2 * dmu))
+    u = params.speed_term(beta, bow_speed_m_s)
+    return np.asarray(z0**2 * u / (2.0 * r * np.asarray(beta) ** 2 * dmu))
 
 
 def draw_schelleng(
