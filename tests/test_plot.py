@@ -227,6 +227,11 @@ def test_log_axis_rule():
     assert use_log(np.geomspace(0.05, 0.2, 5))  # log-spaced
     assert not use_log(np.linspace(0.05, 0.2, 5))
     assert not use_log(np.array([-1.0, 10.0, 100.0]))
+    assert use_log(np.array([0.01, 0.05, 0.3, 4.0]))  # uneven, over decades
+    # a grid swept linearly keeps a linear axis, even over decades (Guettler's scans: 20x)
+    assert not use_log(np.linspace(0.15, 3.0, 20))
+    guettler = render(synthetic_result_dataset({"force": np.linspace(0.15, 3.0, 10), "accel": A}))
+    assert (guettler.axes[0].get_xscale(), guettler.axes[0].get_yscale()) == ("linear", "linear")
     fig = render(synthetic_result_dataset({"force": np.linspace(0.5, 2, 6), "beta": B}))
     ax = fig.axes[0]
     assert (ax.get_xscale(), ax.get_yscale()) == ("log", "linear")
@@ -479,3 +484,40 @@ def test_recorded_runs_drawn_on_a_model_map_count_the_cells_that_disagree(tmp_pa
     )
     # either order through plot_store's compare
     assert plot_store(runs, tmp_path / "c.png", compare=grid).stat().st_size > 10_000
+
+
+def test_guettler_limits_outline_the_accepted_cells_themselves():
+    from matplotlib.collections import LineCollection
+
+    from playmap.plot.style import cell_outline
+
+    x_edges, y_edges = np.array([0.0, 1.0, 2.0, 3.0]), np.array([0.0, 1.0, 2.0])
+    one = np.array([[False, True, False], [False, False, False]])
+    assert sorted(map(tuple, map(tuple, cell_outline(x_edges, y_edges, one)))) == [
+        ((1.0, 0.0), (1.0, 1.0)),
+        ((1.0, 0.0), (2.0, 0.0)),
+        ((1.0, 1.0), (2.0, 1.0)),
+        ((2.0, 0.0), (2.0, 1.0)),
+    ]
+    pair = np.array([[True, True, False], [False, False, False]])
+    assert len(cell_outline(x_edges, y_edges, pair)) == 6  # the shared edge is not drawn
+
+    from playmap.plot.style import cell_edges
+
+    forces = np.linspace(0.15, 3.0, 10)
+    ds = synthetic_result_dataset({"force": forces, "accel": A})
+    fig = render(ds)
+    drawn = [
+        len(coll.get_segments())
+        for ax in fig.axes
+        for coll in ax.collections
+        if isinstance(coll, LineCollection) and len(coll.get_segments())  # not the colour bar's
+    ]
+    z = ds["pre_helmholtz_periods"].transpose("force", "accel").values
+    expected = []
+    for limit_s in (0.09, 0.05):  # drawn multiple first, prolonged on top; white under black
+        accepted = np.isfinite(z) & (z <= limit_s * 146.8)
+        assert accepted.any()
+        n = len(cell_outline(cell_edges(A, False), cell_edges(forces, False), accepted))
+        expected += [n, n]
+    assert drawn == expected

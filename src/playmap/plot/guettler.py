@@ -137,16 +137,24 @@ def draw_guettler(
                 )
             )
     if z.shape[0] >= 2 and z.shape[1] >= 2:
-        never = np.where(np.isfinite(z), z, 10 * vmax)  # never reaching Helmholtz: beyond both
-        for level, ls, label in (
+        from matplotlib.collections import LineCollection
+
+        # the accepted cells outlined as they are (an interpolated contour cuts through
+        # cells, and on a coarse grid leaves accepted cells outside its line)
+        x_edges, y_edges = style.cell_edges(xv, xlog), style.cell_edges(yv, ylog)
+        lines = (
             (limits.prolonged, "-", limits.prolonged_label),
             (limits.multiple, "--", limits.multiple_label),
-        ):
-            if np.nanmin(never) < level < np.nanmax(never):
-                ax.contour(xv, yv, never, levels=[level], colors="white", linewidths=2.4)
-                ax.contour(
-                    xv, yv, never, levels=[level], colors="black", linewidths=1.3, linestyles=ls
+        )
+        for level, ls, _label in reversed(lines):  # the stricter limit on top where they meet
+            accepted = np.isfinite(z) & (z <= level)
+            if accepted.any():
+                segments = style.cell_outline(x_edges, y_edges, accepted)
+                ax.add_collection(LineCollection(segments, colors="white", linewidths=2.4))
+                ax.add_collection(
+                    LineCollection(segments, colors="black", linewidths=1.3, linestyles=ls)
                 )
+        for _level, ls, label in lines:
             handles.append(Line2D([], [], color="black", ls=ls, lw=1.3, label=label))
     if not np.isfinite(z[~pending]).all():
         handles.append(

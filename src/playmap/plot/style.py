@@ -127,11 +127,17 @@ def regime_palette(attrs: Mapping[str, Any], source: str = "regime") -> RegimePa
 
 def use_log(values: np.ndarray) -> bool:
     """Log axis where every value is > 0 and they span a decade or more, or where they are
-    log-spaced (constant ratio) over more than a factor of 3."""
+    log-spaced (constant ratio) over more than a factor of 3; never for three or more evenly
+    spaced values (a grid swept linearly, as Guettler's scans are, keeps linear axes: on a log
+    axis its first cell would span a factor of three and its last a few per cent)."""
     v = np.unique(np.asarray(values, dtype=np.float64))
     v = v[np.isfinite(v)]
     if v.size < 2 or v.min() <= 0:
         return False
+    if v.size >= 3:
+        steps = np.diff(v)
+        if np.allclose(steps, steps[0], rtol=1e-6):
+            return False
     span = v.max() / v.min()
     if span >= 10.0 * (1 - 1e-9):
         return True
@@ -150,6 +156,25 @@ def cell_edges(values: np.ndarray, log: bool) -> np.ndarray:
     mid = 0.5 * (x[1:] + x[:-1])
     edges = np.concatenate([[x[0] - (mid[0] - x[0])], mid, [x[-1] + (x[-1] - mid[-1])]])
     return np.exp(edges) if log else edges
+
+
+def cell_outline(x_edges: np.ndarray, y_edges: np.ndarray, inside: np.ndarray) -> list[Any]:
+    """Line segments ``[(x0, y0), (x1, y1)]`` along the cell edges that separate the cells
+    where ``inside`` (shape ``(len(y_edges) - 1, len(x_edges) - 1)``) is True from the rest and
+    from the outside of the grid: the region's outline, following the cells as they are."""
+    m = np.pad(np.asarray(inside, dtype=bool), 1)
+    segments: list[Any] = []
+    rows, cols = np.nonzero(m[1:-1, 1:] != m[1:-1, :-1])  # across x: a vertical edge
+    segments += [
+        [(x_edges[j], y_edges[i]), (x_edges[j], y_edges[i + 1])]
+        for i, j in zip(rows, cols, strict=True)
+    ]
+    rows, cols = np.nonzero(m[1:, 1:-1] != m[:-1, 1:-1])  # across y: a horizontal edge
+    segments += [
+        [(x_edges[j], y_edges[i]), (x_edges[j + 1], y_edges[i])]
+        for i, j in zip(rows, cols, strict=True)
+    ]
+    return segments
 
 
 def axis_label(name: str, attrs: Mapping[str, Any] | None = None) -> str:
