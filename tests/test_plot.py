@@ -423,9 +423,10 @@ def test_observed_lower_edge_recovers_a_beta_power_law():
     from playmap.plot.schelleng import observed_lower_edge
 
     ds = _wedge_map(np.geomspace(0.01, 10, 60), f_max_c=0.3)
-    q, c = observed_lower_edge(ds.regime)
+    q, c, (beta_lo, beta_hi) = observed_lower_edge(ds.regime)
     assert abs(q + 2.0) < 0.1
     assert abs(np.exp(c) / 0.003 - 1.0) < 0.3
+    assert ds.beta.values.min() <= beta_lo < beta_hi <= ds.beta.values.max()
 
 
 def test_the_lower_edge_leaves_out_columns_where_the_map_does_not_show_it():
@@ -437,14 +438,14 @@ def test_the_lower_edge_leaves_out_columns_where_the_map_does_not_show_it():
 
     # F_min = 0.003 beta^-2 is below the map's 0.3 N above beta 0.1
     ds = _wedge_map(np.geomspace(0.3, 10, 60), f_max_c=3.0)
-    q, _ = observed_lower_edge(ds.regime)
+    q, *_ = observed_lower_edge(ds.regime)
     assert abs(q + 2.0) < 0.1
     # an interrupted store: the lower cells of the first three columns not computed yet
     done = np.ones(ds.regime.shape, dtype=bool)
     done[:45, :3] = False  # up to 4.4 N, over the edge of those columns (1.4-3.3 N)
     ds["done"] = (ds.regime.dims, done)
     assert ds.regime.dims == ("force", "beta")
-    q, _ = observed_lower_edge(mask_undone(ds).regime)
+    q, *_ = observed_lower_edge(mask_undone(ds).regime)
     assert abs(q + 2.0) < 0.1
     assert observed_lower_edge(mask_undone(ds).regime.isel(beta=[0, 1, 2, 3])) is None
 

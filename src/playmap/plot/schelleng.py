@@ -25,7 +25,7 @@ import json
 import math
 import sys
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
@@ -255,18 +255,20 @@ def draw_schelleng(
             handles.append(h)
         edge = observed_lower_edge(regime)
         if edge is not None:
-            q, c = edge
-            label = f"lower edge of this map: $F \\propto \\beta^{{{q:.2f}}}$"
+            q, c, (beta_lo, beta_hi) = edge
+            # one decimal: a fit over a few columns of a coarse grid is not finer than that
+            label = f"lower edge of this map: $F \\propto \\beta^{{{q:.1f}}}$"
             if params.bridge_resistance_kg_s is not None and params.z0_kg_s:
                 # the bridge resistance that Raman's F_min would need to pass through the edge
-                # at the map's central beta
-                beta_c = float(np.sqrt(betas[0] * betas[-1]))
+                # at the middle of the betas that showed it
+                beta_c = float(np.sqrt(beta_lo * beta_hi))
                 f_edge = float(np.exp(c + q * np.log(beta_c)))
                 r_eff = float(f_min_n(params, beta_c, speed)) * params.bridge_resistance_kg_s
                 r_eff /= f_edge
                 label += f"\n(Raman's line through it: R = {r_eff:.0f} kg/s)"
+            fitted = np.geomspace(beta_lo, beta_hi, 50)  # only where the map showed the edge
             (h,) = ax.plot(
-                betas, np.exp(c + q * np.log(betas)), color="black", lw=2.2, ls=":", label=label
+                fitted, np.exp(c + q * np.log(fitted)), color="black", lw=2.2, ls=":", label=label
             )
             handles.append(h)
         ax.set_xlim(xlim)
@@ -276,18 +278,26 @@ def draw_schelleng(
     return present, handles
 
 
-def observed_lower_edge(regime: xr.DataArray) -> tuple[float, float] | None:
+class LowerEdge(NamedTuple):
+    """``ln F = c + q ln beta``, fitted over ``beta_min_max`` (the betas that showed it)."""
+
+    q: float
+    c: float
+    beta_min_max: tuple[float, float]
+
+
+def observed_lower_edge(regime: xr.DataArray) -> LowerEdge | None:
     """Least-squares fit ``ln F = c + q ln beta`` of the lowest Helmholtz force per beta.
 
     Only betas with at least two Helmholtz cells count, and only where the edge was seen: the
     cell just below the lowest Helmholtz one was computed and is not Helmholtz (a column whose
     Helmholtz motion reaches the map's lowest force, or whose cells below are missing in an
     interrupted store, only bounds the edge from above). ``None`` with fewer than three such
-    betas. Returns ``(q, c)``.
+    betas.
     """
     codes = np.asarray(regime.transpose("beta", "force").values, dtype=float)
     forces = np.asarray(regime["force"].values, dtype=float)
-    xs, ys = [], []
+    xs, ys, shown = [], [], []
     for b, row in zip(np.asarray(regime["beta"].values, dtype=float), codes, strict=True):
         idx = np.flatnonzero(row == Regime.helmholtz)
         if idx.size < 2 or idx[0] == 0:
@@ -296,7 +306,8 @@ def observed_lower_edge(regime: xr.DataArray) -> tuple[float, float] | None:
         if np.isfinite(below) and below != Regime.failed:
             xs.append(np.log(b))
             ys.append(np.log(forces[idx[0]]))
+            shown.append(float(b))
     if len(xs) < 3:
         return None
     q, c = np.polyfit(xs, ys, 1)
-    return float(q), float(c)
+    return LowerEdge(float(q), float(c), (min(shown), max(shown)))
