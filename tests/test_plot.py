@@ -274,6 +274,21 @@ def test_compare_counts_disagreeing_cells():
     assert f"disagree: {expected} of {F.size * B.size} cells" in " ".join(titles)
 
 
+def test_compare_says_what_differs_between_the_models_and_which_settles_sooner():
+    from playmap.plot.compare import render_compare
+
+    fig = render_compare(schelleng_ds(), schelleng_ds(**{"friction.mu_s": 1.0}))
+    assert "models differ in: friction.mu_s 0.8 vs 1" in fig._suptitle.get_text()
+    assert "differ" not in render_compare(schelleng_ds(), schelleng_ds())._suptitle.get_text()
+    g = synthetic_result_dataset({"force": F, "accel": A})
+    slower = g.copy(deep=True)
+    slower["pre_helmholtz_periods"] = g["pre_helmholtz_periods"] + 2.0
+    fig = render_compare(g, slower, labels=("a", "b"))
+    bar = next(ax for ax in fig.axes if ax.get_ylabel() == "a − b (periods)")
+    low, high = bar.get_ylim()
+    assert low < 0 < high  # signed: a settles sooner where it is negative
+
+
 def test_compare_refuses_different_kinds():
     from playmap.plot.compare import render_compare
 

@@ -121,6 +121,49 @@ def render_runs_on_map(
     return fig
 
 
+def config_differences(a: xr.Dataset, b: xr.Dataset, *, limit: int = 4) -> str:
+    """The model values that differ between two stores' recorded configs, as
+    ``"friction.mu_s 0.8 vs 1"`` (the grids left out; at most ``limit``, then a count); empty
+    where either store records no config."""
+    from playmap.plot.schelleng import _config_mapping
+
+    def flat(ds: xr.Dataset) -> dict[str, Any] | None:
+        mapping = _config_mapping(dict(ds.attrs))
+        if mapping is None:
+            return None
+        out: dict[str, Any] = {}
+
+        def walk(node: Any, prefix: str) -> None:
+            for key, value in node.items():
+                path = f"{prefix}.{key}" if prefix else str(key)
+                if isinstance(value, dict):
+                    walk(value, path)
+                else:
+                    out[path] = value
+
+        walk({k: v for k, v in mapping.items() if k not in ("grid", "sweep")}, "")
+        return out
+
+    fa, fb = flat(a), flat(b)
+    if fa is None or fb is None:
+        return ""
+    keys = sorted(k for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k))
+
+    def text(v: Any) -> str:
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    parts = [f"{k} {text(fa.get(k))} vs {text(fb.get(k))}" for k in keys[:limit]]
+    if len(keys) > limit:
+        parts.append(f"and {len(keys) - limit} more")
+    return "; ".join(parts)
+
+
+def _suptitle(fig: Any, what: str, labels: tuple[str, str], a: xr.Dataset, b: xr.Dataset) -> None:
+    differs = config_differences(a, b)
+    line = f"{what} compared: {labels[0]} vs {labels[1]}"
+    fig.suptitle(line + (f"\nmodels differ in: {differs}" if differs else ""), fontsize=10)
+
+
 def render_compare(
     a: xr.Dataset, b: xr.Dataset, *, labels: tuple[str, str] = ("store", "compared store")
 ) -> Any:
@@ -183,7 +226,7 @@ def render_compare(
         vb = b2[q].transpose("force", "accel").sortby(["force", "accel"])
         za, zb = np.asarray(va.values, np.float64), np.asarray(vb.values, np.float64)
         scale, unit = (1e3, "ms") if q == "pre_helmholtz_s" else (1.0, "periods")
-        diff = np.abs(za - zb) * scale
+        diff = (za - zb) * scale  # signed: which store settles sooner
         one_sided = np.isfinite(za) != np.isfinite(zb)
         xv = np.asarray(va["accel"].values, np.float64)
         yv = np.asarray(va["force"].values, np.float64)
@@ -192,13 +235,17 @@ def render_compare(
         xe, ye = style.cell_edges(xv, xlog), style.cell_edges(yv, ylog)
         from matplotlib import colormaps
 
-        vmax = max(float(np.nanmax(diff)) if np.isfinite(diff).any() else 0.0, 1.0)
+        from playmap.plot.guettler import CAP_PERIODS
+
+        cap = CAP_PERIODS if unit == "periods" else 125.0  # the maps' own colour caps
+        top = float(np.nanmax(np.abs(diff))) if np.isfinite(diff).any() else 0.0
+        vmax = min(max(top, 1.0), cap)
         mesh = ax.pcolormesh(
             xe,
             ye,
             np.ma.masked_invalid(diff),
-            cmap=colormaps["cividis"],
-            vmin=0.0,
+            cmap=colormaps["RdBu_r"],
+            vmin=-vmax,
             vmax=vmax,
             shading="flat",
         )
@@ -206,18 +253,27 @@ def render_compare(
         ax.pcolormesh(
             xe, ye, np.ma.masked_where(~one_sided, np.ones_like(diff)), cmap=black, shading="flat"
         )
-        fig.colorbar(mesh, ax=ax, label=f"|difference| ({unit})", shrink=0.9)
+        extend = "both" if top > vmax else "neither"
+        fig.colorbar(
+            mesh, ax=ax, label=f"{labels[0]} − {labels[1]} ({unit})", shrink=0.9, extend=extend
+        )
         n_bad = int(one_sided.sum())
-        ax.set_title(f"|difference|; black: Helmholtz in one only ({n_bad} cells)", fontsize=9)
+        ax.set_title(f"difference; black: Helmholtz in one only ({n_bad} cells)", fontsize=9)
         handles.append(
             Patch(facecolor=style.DISAGREE_COLOR, label="reaches Helmholtz in one store only")
         )
+        if (~np.isfinite(za) & ~np.isfinite(zb)).any():
+            handles.append(
+                Patch(
+                    facecolor="white", edgecolor="0.3", lw=0.5, label="reaches Helmholtz in neither"
+                )
+            )
         ax.set_ylabel("")
         if meshes:
             mesh_a, label = meshes[0]
             fig.colorbar(mesh_a, ax=list(axes[:2]), label=label, extend="max", shrink=0.9)
         regime_map.legend(fig, palette, [], handles, below=True)
-        fig.suptitle(f"Guettler diagrams compared: {labels[0]} vs {labels[1]}", fontsize=10)
+        _suptitle(fig, "Guettler diagrams", labels, a, b)
         return fig
 
     mismatch = disagreement(a2["regime"].values, b2["regime"].values)
@@ -243,7 +299,7 @@ def render_compare(
         Patch(facecolor=style.DISAGREE_COLOR, edgecolor="0.3", lw=0.5, label="regimes differ"),
     ]
     regime_map.legend(fig, palette, sorted(present), handles)
-    fig.suptitle(f"Regime maps compared: {labels[0]} vs {labels[1]}", fontsize=10)
+    _suptitle(fig, "Regime maps", labels, a, b)
     return fig
 
 
