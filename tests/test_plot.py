@@ -322,6 +322,20 @@ def test_format_from_suffix(tmp_path: Path, suffix: str, magic: bytes):
     assert out.read_bytes().startswith(magic)
 
 
+def test_figures_for_papers_embed_truetype_keep_svg_text_and_take_a_dpi(tmp_path: Path):
+    ds = synthetic_result_dataset({"force": F[:4], "beta": B[:3]})
+    pdf = plot_store(ds, tmp_path / "f.pdf").read_bytes()
+    assert b"/Type3" not in pdf and b"/CIDFontType2" in pdf  # TrueType; journals refuse Type 3
+    svg = plot_store(ds, tmp_path / "f.svg").read_text()
+    assert "<text" in svg and "bow force" in svg  # text, not paths: editable
+    small = plot_store(ds, tmp_path / "a.png").stat().st_size
+    large = plot_store(ds, tmp_path / "b.png", dpi=300).stat().st_size
+    assert large > 2 * small
+    result = run_plot(write_store(ds, tmp_path / "s.zarr"), "--out", tmp_path / "c.png", "--dpi", 0)
+    assert result.exit_code == 2 and "--dpi" in result.output
+    assert not (tmp_path / "c.png").exists()
+
+
 def run_plot(*args):
     return CliRunner().invoke(app, ["plot", *map(str, args)])
 

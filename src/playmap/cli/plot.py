@@ -27,9 +27,13 @@ def plot_command(
             "--compare", help="Second store: both maps side by side, and where they disagree."
         ),
     ] = None,
+    dpi: Annotated[
+        float,
+        typer.Option("--dpi", help="Resolution of a .png figure, dots per inch (10-2400)."),
+    ] = 150.0,
 ) -> None:
     """Draw a Schelleng (force, beta), Guettler (force, accel), force-speed or run-scatter map."""
     from playmap.plot import plot_path
 
-    written = plot_path(store, out, compare=compare)
+    written = plot_path(store, out, compare=compare, dpi=dpi)
     typer.echo(f"wrote {written}")

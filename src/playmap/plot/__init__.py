@@ -13,6 +13,7 @@ canvas without pyplot, so no global backend is changed. The format follows the s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -29,6 +30,17 @@ FORMATS = (".png", ".pdf", ".svg")
 #: Most panels drawn for a third swept dimension (values are subsampled evenly beyond it).
 MAX_PANELS = 6
 DPI = 150
+
+
+def save_figure(fig: Any, path: Path, *, dpi: float = DPI) -> None:
+    """Write ``fig`` for a paper: TrueType (Type 42) fonts in PDF, which journals accept where
+    they reject matplotlib's default Type 3, and text kept as text in SVG, so it can be
+    edited. ``dpi`` sets raster formats (PNG)."""
+    from matplotlib import rc_context
+
+    with rc_context({"pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "none"}):
+        fig.savefig(path, dpi=dpi)
+
 
 __all__ = ["FORMATS", "Diagram", "choose_diagram", "open_store", "plot_path", "plot_store"]
 
@@ -345,7 +357,7 @@ def plot_row(stores: dict[str, xr.Dataset], out: str | Path) -> Path:
         mesh, label = mappable
         fig.colorbar(mesh, ax=list(axes), label=label, extend="max", shrink=0.9)
     regime_map.legend(fig, palette, sorted(present), handles, below=mappable is not None)
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path)
     return path
 
 
@@ -355,6 +367,7 @@ def plot_store(
     *,
     compare: xr.Dataset | None = None,
     labels: tuple[str, str] = ("store", "compared store"),
+    dpi: float = DPI,
 ) -> Path:
     """Draw the diagram that fits ``ds`` (or ``ds`` against ``compare``) and save it.
 
@@ -369,6 +382,8 @@ def plot_store(
         cells (or runs) where they disagree.
     labels
         Panel titles of the two stores in a comparison.
+    dpi
+        Resolution of raster formats (PNG), dots per inch.
 
     Returns
     -------
@@ -389,7 +404,7 @@ def plot_store(
 
         fig = render_compare(ds, compare, labels=labels)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
+    save_figure(fig, path, dpi=dpi)
     return path
 
 
@@ -408,17 +423,21 @@ def open_store(path: str | Path) -> xr.Dataset:
     return ds
 
 
-def plot_path(store: str | Path, out: str | Path, *, compare: str | Path | None = None) -> Path:
+def plot_path(
+    store: str | Path, out: str | Path, *, compare: str | Path | None = None, dpi: float = DPI
+) -> Path:
     """Open ``store`` (and ``compare``) and draw them with :func:`plot_store`.
 
-    The figure suffix is checked before any store is opened.
+    The figure path and ``dpi`` are checked before any store is opened.
     """
     check_format(out)
+    if not (math.isfinite(dpi) and 10 <= dpi <= 2400):
+        raise InputError("--dpi", f"must be between 10 and 2400, got {dpi:g}")
     ds = open_store(store)
     other = open_store(compare) if compare is not None else None
     try:
         return plot_store(
-            ds, out, compare=other, labels=(Path(store).name, Path(compare or "").name)
+            ds, out, compare=other, labels=(Path(store).name, Path(compare or "").name), dpi=dpi
         )
     except InputError as exc:
         if exc.source in ("store", "regime"):
