@@ -33,6 +33,8 @@ def regime_attrs() -> dict[str, Any]:
         "flag_values": [int(r) for r in Regime],
         "flag_meanings": " ".join(r.name for r in Regime),
         "units": "1",
+        "comment": "failed (-1) also marks a cell not computed yet: the done variable says "
+        "which, and failure why a computed cell has no result",
     }
 
 
