@@ -1039,6 +1039,19 @@ def set_path(data: dict[str, Any], path: str, value: Any) -> None:
     node[parts[-1]] = value
 
 
+def dotted_items(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Every value of nested tables by dotted path (``{"string": {"f0_hz": 98}}`` gives
+    ``{"string.f0_hz": 98}``); the inverse of :func:`set_path` outside ``grid``."""
+    out: dict[str, Any] = {}
+    for key, value in data.items():
+        path = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            out.update(dotted_items(value, path))
+        else:
+            out[path] = value
+    return out
+
+
 def parse_set(item: str) -> tuple[str, Any]:
     """Parse one ``KEY=VALUE`` override; VALUE is read as a TOML value, else as a string."""
     if "=" not in item:

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from playmap.config import Axis, SimConfig, SweepConfig
+from playmap.config import Axis, SimConfig, SweepConfig, dotted_items
 from playmap.errors import InputError
 
 
@@ -153,18 +153,11 @@ class SweepGrid:
     def fixed_parameters(self) -> dict[str, Any]:
         """Every config value that is not swept, by dotted path (``None`` values omitted)."""
         swept = {a.path for a in self.axes}
-        out: dict[str, Any] = {}
-
-        def walk(node: Any, prefix: str) -> None:
-            for key, value in node.items():
-                path = f"{prefix}.{key}" if prefix else key
-                if isinstance(value, dict):
-                    walk(value, path)
-                elif value is not None and path not in swept:
-                    out[path] = value
-
-        walk(self.base.to_dict(), "")
-        return out
+        return {
+            path: value
+            for path, value in dotted_items(self.base.to_dict()).items()
+            if value is not None and path not in swept
+        }
 
     def samples_per_cell(self) -> int:
         """Upper bound of samples simulated per cell (duration x sample rate of the base)."""

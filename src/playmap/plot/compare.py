@@ -125,24 +125,14 @@ def config_differences(a: xr.Dataset, b: xr.Dataset, *, limit: int = 4) -> str:
     """The model values that differ between two stores' recorded configs, as
     ``"friction.mu_s 0.8 vs 1"`` (the grids left out; at most ``limit``, then a count); empty
     where either store records no config."""
+    from playmap.config import dotted_items
     from playmap.plot.schelleng import _config_mapping
 
     def flat(ds: xr.Dataset) -> dict[str, Any] | None:
         mapping = _config_mapping(dict(ds.attrs))
         if mapping is None:
             return None
-        out: dict[str, Any] = {}
-
-        def walk(node: Any, prefix: str) -> None:
-            for key, value in node.items():
-                path = f"{prefix}.{key}" if prefix else str(key)
-                if isinstance(value, dict):
-                    walk(value, path)
-                else:
-                    out[path] = value
-
-        walk({k: v for k, v in mapping.items() if k not in ("grid", "sweep")}, "")
-        return out
+        return dotted_items({k: v for k, v in mapping.items() if k not in ("grid", "sweep")})
 
     fa, fb = flat(a), flat(b)
     if fa is None or fb is None:
