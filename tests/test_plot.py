@@ -17,7 +17,7 @@ from playmap.cli import app
 from playmap.errors import InputError
 from playmap.plot import choose_diagram, plot_store, render
 from playmap.plot.guettler import acceptance_limits
-from playmap.plot.schelleng import bridge_resistance_kg_s, store_params
+from playmap.plot.schelleng import bridge_resistance_kg_s, f_max_n, store_params
 from playmap.plot.style import REGIME_COLORS, regime_palette, use_log
 from playmap.schema import Regime, regime_attrs
 from playmap.testing import synthetic_result_dataset, synthetic_run_dataset
@@ -551,3 +551,15 @@ def test_guettler_limits_outline_the_accepted_cells_themselves():
         n = len(cell_outline(cell_edges(A, False), cell_edges(forces, False), accepted))
         expected += [n, n]
     assert drawn == expected
+
+
+def test_a_panel_per_swept_v0_draws_its_own_hyperbolic_lines():
+    from playmap.plot import params_for_panel
+
+    params = store_params(schelleng_ds())
+    fast = params_for_panel(params, "friction.v0_m_s", 0.5)
+    assert fast.v0_m_s == 0.5
+    beta = 0.1
+    assert f_max_n(fast, beta, 0.1) == pytest.approx(2 * 0.55 * (0.1 + beta * 0.5) / (beta * 0.5))
+    other = store_params(schelleng_ds(**{"friction.law": "exponential"}))
+    assert params_for_panel(other, "friction.v0_m_s", 0.5).v0_m_s is None  # not its curve

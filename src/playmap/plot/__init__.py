@@ -174,6 +174,7 @@ def _panel_values(ds: xr.Dataset, dim: str | None) -> tuple[list[int | None], st
 _PARAM_PATHS = {
     "friction.mu_s": "mu_s",
     "friction.mu_d": "mu_d",
+    "friction.v0_m_s": "v0_m_s",
     "string.z0_kg_s": "z0_kg_s",
     "string.f0_hz": "f0_hz",
     "gesture.bow_speed_m_s": "bow_speed_m_s",
@@ -189,7 +190,7 @@ def params_for_panel(params: Any, dim: str | None, value: float | None) -> Any:
     if params is None or dim is None or value is None:
         return params
     name = {"bow_speed": "bow_speed_m_s", "beta": "beta"}.get(dim, _PARAM_PATHS.get(dim))
-    if name is None:
+    if name is None or (name == "v0_m_s" and params.v0_m_s is None):  # v0 of another law
         return params
     changes: dict[str, Any] = {name: float(value)}
     if name == "z0_kg_s" and params.z0_kg_s and params.bridge_resistance_kg_s:
