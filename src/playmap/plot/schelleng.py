@@ -16,7 +16,8 @@ lines.
   ``g = exp(-share loss) = (R - Z0)/(R + Z0)`` and ``R = Z0 (1 + g)/(1 - g)``. The Helmholtz
   corner is broadband, and its rounding by the high-frequency loss sets the lower force limit
   (``docs/design/kernel.md``, "Losses"). The frequency-independent part ``L0`` alone gives an R
-  about 80 times larger, and a line two decades under the map's lower edge.
+  about 80 times larger. On the shipped cello D map the fitted lower edge needs R = 25 kg/s:
+  this line lies a factor of 4 above it, the ``L0`` line a factor of 20 below.
 """
 
 from __future__ import annotations
