@@ -343,25 +343,28 @@ def classify_slip_times(
     return _SlipJudgement(regime, spp, pre_periods, pre_s, first, f0_est, pattern_period_s, steady)
 
 
-def _whole_period_multiple_slipping(
+def _judged_periodicity(
     judged: _SlipJudgement, signal: np.ndarray, sample_rate_hz: float, config: ClassifierConfig
-) -> _SlipJudgement:
-    """A subharmonic slip pattern of a whole number (>= 2) of slips per period, relabelled
-    double slip (with a one-period pattern) when ``signal`` repeats after one period within
+) -> tuple[_SlipJudgement, float]:
+    """The judgement and its periodicity score (``signal`` against itself one pattern period
+    earlier).
+
+    A subharmonic slip pattern of a whole number (>= 2) of slips per period is relabelled
+    double slip, with a one-period pattern, when ``signal`` repeats after one period within
     ``config.subharmonic_margin`` of how well it repeats after the pattern's p periods."""
-    if judged.regime is not Regime.subharmonic or not math.isfinite(judged.f0_estimated_hz):
-        return judged
-    period_s = 1.0 / judged.f0_estimated_hz
-    spp = judged.slips_per_period
-    if spp < 2.0 or abs(spp - round(spp)) > 1e-6:
-        return judged
-    one = periodicity_score(signal, sample_rate_hz, period_s, config.steady_periods)
     whole = periodicity_score(
         signal, sample_rate_hz, judged.pattern_period_s, config.steady_periods
     )
+    if judged.regime is not Regime.subharmonic or not math.isfinite(judged.f0_estimated_hz):
+        return judged, whole
+    spp = judged.slips_per_period
+    if spp < 2.0 or abs(spp - round(spp)) > 1e-6:
+        return judged, whole
+    period_s = 1.0 / judged.f0_estimated_hz
+    one = periodicity_score(signal, sample_rate_hz, period_s, config.steady_periods)
     if not (one >= whole - config.subharmonic_margin):
-        return judged
-    return dataclasses.replace(judged, regime=Regime.double_slip, pattern_period_s=period_s)
+        return judged, whole
+    return dataclasses.replace(judged, regime=Regime.double_slip, pattern_period_s=period_s), one
 
 
 def drop_window_s(f0_hz: float, beta: float | None, config: ClassifierConfig) -> float:
@@ -479,10 +482,7 @@ def _classify_bridge(
         drop_ratio = float(np.median(det.drop[judged.steady])) / helmholtz_drop
     else:
         drop_ratio = math.nan
-    judged = _whole_period_multiple_slipping(judged, det.drop_signal, sample_rate_hz, cfg)
-    periodicity = periodicity_score(
-        det.drop_signal, sample_rate_hz, judged.pattern_period_s, cfg.steady_periods
-    )
+    judged, periodicity = _judged_periodicity(judged, det.drop_signal, sample_rate_hz, cfg)
     return _assemble(judged, periodicity, drop_ratio)
 
 
@@ -536,11 +536,7 @@ def classify_stick_slip(
     judged = classify_slip_times(
         slips.slip_s, st.size / sample_rate_hz, f0_hz, cfg, relative=slips.relative
     )
-    state = st.astype(np.float64)
-    judged = _whole_period_multiple_slipping(judged, state, sample_rate_hz, cfg)
-    periodicity = periodicity_score(
-        state, sample_rate_hz, judged.pattern_period_s, cfg.steady_periods
-    )
+    judged, periodicity = _judged_periodicity(judged, st.astype(np.float64), sample_rate_hz, cfg)
     return _assemble(judged, periodicity, math.nan)
 
 
