@@ -513,6 +513,8 @@ def test_declared_losses_set_the_nominal_model_and_bad_ones_are_refused_first(
     toml.write_text(plain.replace("[string]", "[string]\nq_first = 350.0\nq_ref = 90.0"))
     string = _nominal_string(read_session(folder))
     assert (string["q_first"], string["q_ref"]) == (350.0, 90.0)
+    toml.write_text(plain.replace("[string]", "[string]\nrigid_at_dc = true"))
+    assert _nominal_string(read_session(folder))["rigid_at_dc"] is True
 
     def boom(*args, **kwargs):
         raise AssertionError("simulated before validating the session")
@@ -521,6 +523,7 @@ def test_declared_losses_set_the_nominal_model_and_bad_ones_are_refused_first(
     for bad, rule in (
         ("q_first = -1.0", "q_first must be a finite number > 0"),
         ("q_first = 500.0\nq_ref = 10000.0", "q_ref is 10000; with q_first = 500 it must lie"),
+        ("rigid_at_dc = 1", "rigid_at_dc must be true or false, got 1"),
     ):
         toml.write_text(plain.replace("[string]", f"[string]\n{bad}"))
         with pytest.raises(InputError, match=rf"instrument\.toml: \[string\] {rule}"):

@@ -85,9 +85,10 @@ def _call(fn, inputs):
     return fn(*args), list(out.values())
 
 
+@pytest.mark.parametrize("rigid_at_dc", ["false", "true"])
 @pytest.mark.parametrize("law", ["hyperbolic", "exponential"])
 @pytest.mark.parametrize("early_stop", ["true", "false"])
-def test_base_loop_is_the_full_loop_without_effects(law, early_stop):
+def test_base_loop_is_the_full_loop_without_effects(law, early_stop, rigid_at_dc):
     """The base model runs a loop with the effect branches removed; it must give exactly what
     the general loop gives."""
     from playmap.kernels import msw
@@ -97,6 +98,7 @@ def test_base_loop_is_the_full_loop_without_effects(law, early_stop):
         "gesture.duration_s=1.0",
         f'friction.law="{law}"',
         f"simulation.early_stop={early_stop}",
+        f"string.rigid_at_dc={rigid_at_dc}",
     )
     inputs = prepare(cfg)
     n_full, full = _call(msw._run_full, inputs)
@@ -113,6 +115,7 @@ def test_base_loop_is_the_full_loop_without_effects(law, early_stop):
         ("effects.thermal.enabled=true",),
         ('friction.law="thermal"', 'friction.thermal.heat_model="diffusion"'),
         ("effects.torsion.enabled=true", 'friction.law="thermal"'),
+        ("effects.torsion.enabled=true", "string.rigid_at_dc=true"),
     ],
 )
 def test_torsion_thermal_loop_is_the_full_loop(extra):

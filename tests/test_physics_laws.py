@@ -111,10 +111,13 @@ def test_schelleng_force_limits_scale_with_beta():
     assert 1 / 1.5 < fitted / schelleng < 1.5
 
 
-def test_string_is_passive_with_the_bow_lifted():
+@pytest.mark.parametrize("rigid_at_dc", ["false", "true"])
+def test_string_is_passive_with_the_bow_lifted(rigid_at_dc):
     """A pluck-like pulse on the string with no bow force: the energy per period never grows
     and decays as the Q of the fundamental says."""
-    cfg = cello_d("gesture.force_n=1e-12", "gesture.duration_s=1.0")
+    cfg = cello_d(
+        "gesture.force_n=1e-12", "gesture.duration_s=1.0", f"string.rigid_at_dc={rigid_at_dc}"
+    )
     inputs = prepare(cfg)
     inputs = inputs._replace(bow_force_n=np.zeros_like(inputs.bow_force_n))
     pulse = np.exp(-0.5 * ((np.arange(60) - 30) / 6.0) ** 2)
@@ -126,6 +129,55 @@ def test_string_is_passive_with_the_bow_lifted():
     )
     assert np.all(np.diff(energy) <= 1e-9 * energy[0])
     assert energy[-1] < 0.5 * energy[0]
+
+
+def _held_deflection_ratios(q_first: float, q_ref: float, *extra: str) -> list[float]:
+    """A bow that never lets go, at constant speed v: the bow point moves v t, and at ends
+    rigid at DC the bridge force rises as ``T v t / (beta L) = 2 Z0 f0 v t / beta``. The
+    period-averaged bridge force over that, half-way through 0.3 s and at its end."""
+    speed = 0.002
+    run = simulate(
+        cello_d(
+            "gesture.force_n=60",
+            f"gesture.bow_speed_m_s={speed}",
+            "gesture.duration_s=0.3",
+            f"gesture.beta={BETA}",
+            f"string.q_first={q_first}",
+            f"string.q_ref={q_ref}",
+            *extra,
+        )
+    )
+    assert run.stuck.all()
+    period = int(round(run.sample_rate_hz / run.f0_hz))
+    ratios = []
+    for end in (run.bridge_force_n.size // 2, run.bridge_force_n.size):
+        t_mean = (end - 0.5 * period) / run.sample_rate_hz
+        expected = 2.0 * Z0 * run.f0_hz * speed * t_mean / BETA
+        ratios.append(float(run.bridge_force_n[end - period : end].mean() / expected))
+    return ratios
+
+
+@pytest.mark.parametrize(("q_first", "q_ref", "tolerance"), [(500, 120, 0.02), (30, 208, 0.2)])
+def test_a_static_deflection_held_by_the_bow_does_not_leak_from_rigid_ends(
+    q_first, q_ref, tolerance
+):
+    """``string.rigid_at_dc``: however lossy the string, a static deflection costs no energy
+    and stays. The loss at f0 makes the ends yield a little (docs/design/kernel.md, "Losses"),
+    so the ratio sits a little under 1, and stays there."""
+    half, end = _held_deflection_ratios(q_first, q_ref, "string.rigid_at_dc=true")
+    assert end == pytest.approx(1.0, abs=tolerance)
+    assert end <= 1.0 + 1e-3  # the ends may yield, never push back
+    assert end == pytest.approx(half, abs=0.01)  # no leak over time
+
+
+def test_the_default_ends_leak_a_static_deflection_as_documented():
+    """Off (the default), each end's loss at f0 also drains a static deflection: the force
+    falls behind the rigid string's, further as time goes on, and much further for a lossy
+    string (the known limit that ``string.rigid_at_dc`` removes)."""
+    half, end = _held_deflection_ratios(500, 120)
+    lossy = _held_deflection_ratios(30, 208)[1]
+    assert end < half < 0.95
+    assert lossy < 0.2 * end
 
 
 def test_doubling_sample_rate_changes_waveform_less_than_2_percent():

@@ -68,12 +68,15 @@ def _inputs(force: float, beta: float, early_stop: bool, extra: tuple[str, ...] 
     )
 
 
+@pytest.mark.parametrize("rigid_at_dc", [False, True])
 @pytest.mark.parametrize(("force", "beta", "early_stop"), CELLS)
 def test_c_bridge_force_equals_numba(
-    ref: tuple[ModuleType, object], force: float, beta: float, early_stop: bool
+    ref: tuple[ModuleType, object], force: float, beta: float, early_stop: bool, rigid_at_dc: bool
 ) -> None:
     _, kernel = ref
-    inputs = _inputs(force, beta, early_stop)
+    inputs = _inputs(
+        force, beta, early_stop, (f"string.rigid_at_dc={'true' if rigid_at_dc else 'false'}",)
+    )
     n_numba, expected = run_kernel(inputs)
     n_c, got = kernel.run(inputs)
     assert n_numba > 0

@@ -127,6 +127,9 @@ int64_t msw_ref(
     const double nb0_n = -reals[2], a1_n = reals[3];
     const double period = reals[16];
     const double stop_tol = reals[17];
+    /* the ends' DC restoration (playmap.physics.string.ReflectionFilter): y = g y1 + (1 - g) s */
+    const double g_b = reals[18], g_n = reals[19], p_b = reals[20], p_n = reals[21];
+    const double gs_b = 1.0 - g_b, gs_n = 1.0 - g_n, ps_b = 1.0 - p_b, ps_n = 1.0 - p_n;
     const double hb0 = h_bridge[0], hb1 = h_bridge[1], hb2 = h_bridge[2], hb3 = h_bridge[3];
     const double hn0 = h_nut[0], hn1 = h_nut[1], hn2 = h_nut[2], hn3 = h_nut[3];
 
@@ -154,7 +157,7 @@ int64_t msw_ref(
     }
     const int64_t off_b = 4 * (m_b + 2), off_n = 4 * (m_n + 2), off_a = 4 * n_tb;
 
-    double rb = 0.0, wn = 0.0;
+    double rb = 0.0, rb1 = 0.0, sb = 0.0, wn = 0.0, wn1 = 0.0, sn = 0.0;
     int64_t slip_dir = 0; /* 0 sticking, else the sign of x0 while slipping */
     double es[12] = {0.0};
     es[11] = -1.0;
@@ -176,7 +179,9 @@ int64_t msw_ref(
             const int64_t in = q - off_n;
             const double x_n
                 = ((hn3 * lin[in + 1] + hn2 * lin[in + 5]) + hn1 * lin[in + 9]) + hn0 * lin[in + 13];
-            wn = nb0_n * x_n + a1_n * wn;
+            wn1 = nb0_n * x_n + a1_n * wn1;
+            sn = p_n * sn + ps_n * wn1;
+            wn = g_n * wn1 + gs_n * sn;
             const double vh = wb + wn;
 
             /* 2. friction solve with the hysteresis rule */
@@ -216,7 +221,9 @@ int64_t msw_ref(
             lin[q] = wn + fy;
             lin[q + 1] = un;
             const double a = lin[q - off_a];
-            rb = nb0_b * a + a1_b * rb;
+            rb1 = nb0_b * a + a1_b * rb1;
+            sb = p_b * sb + ps_b * rb1;
+            rb = g_b * rb1 + gs_b * sb;
             lin[q + 2] = rb;
 
             /* 4. outputs */

@@ -117,7 +117,11 @@ class StringConfig:
     ``L0 + L2 (f/f0)^2`` nepers (a frequency-independent part, the bridge/body resistance, plus a
     part rising as f^2, internal and air damping), which fixes ``Q(f) = pi f / (f0 loss(f))``.
     ``bridge_loss_share`` is the share of that loss taken by the bridge reflection (the rest by
-    the nut/finger).
+    the nut/finger). ``rigid_at_dc``: the ends reflect a static deflection whole, as ends held
+    by a body whose admittance vanishes at DC do; off (the default, as every map so far was
+    made), each end's loss at f0 also drains a static deflection held by the bow, a leak that
+    softens the build-up before the first slip, the more so the lower ``q_first``
+    (docs/design/kernel.md, "Losses").
     """
 
     SECTION: ClassVar[str] = "string"
@@ -130,6 +134,7 @@ class StringConfig:
     q_ref: float | None = None
     q_ref_hz: float = 2000.0
     bridge_loss_share: float = 0.5
+    rigid_at_dc: bool = False
 
     def __post_init__(self) -> None:
         _require(

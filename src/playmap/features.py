@@ -19,7 +19,7 @@ def period_average(
     n_points: int = 256,
 ) -> np.ndarray:
     """Average of the last ``n_periods`` periods on ``n_points`` phase points, aligned so the
-    steepest fall (the Helmholtz slip seen at the bridge) is at phase 0.
+    centre of the steepest fall (the Helmholtz slip seen at the bridge) is at phase 0.
 
     The signal is resampled at exact (fractional) period multiples by linear interpolation,
     so the result does not depend on the sample rate beyond the waveform itself.
@@ -33,9 +33,17 @@ def period_average(
     phase = np.arange(n_periods * n_points) / n_points  # in periods
     t = start + phase * period
     folded = np.interp(t, np.arange(x.size), x).reshape(n_periods, n_points).mean(axis=0)
-    # align: steepest fall at index 0 (circular derivative)
-    drop = int(np.argmin(np.roll(folded, -1) - folded))
-    return np.roll(folded, -(drop + 1))
+    # align: the centre of the fall at index 0, the centroid of the falling slope within a
+    # 16th of a period of its steepest point (the steepest point alone jumps between the
+    # points of a fall that is nearly as steep over several of them)
+    fall = folded - np.roll(folded, -1)  # fall from point i to i + 1
+    steepest = int(np.argmax(fall))
+    near = (steepest + np.arange(-(n_points // 32), n_points // 32 + 1)) % n_points
+    weight = np.clip(fall[near], 0.0, None)
+    offsets = np.arange(-(n_points // 32), n_points // 32 + 1)
+    centre = steepest + 0.5 + float(np.sum(weight * offsets) / np.sum(weight))
+    phase_points = (centre + np.arange(n_points)) % n_points
+    return np.interp(phase_points, np.arange(n_points + 1), np.append(folded, folded[0]))
 
 
 def normalised_rms_difference(a: np.ndarray, b: np.ndarray) -> float:

@@ -209,7 +209,7 @@ def _gesture_of(run: Any) -> GestureSpec:
 
 
 def _model_of_runs(
-    session: Any, gestures: list[GestureSpec], string: dict[str, float], fs_model: float
+    session: Any, gestures: list[GestureSpec], string: dict[str, float | bool], fs_model: float
 ) -> Any:
     """The nominal model at ``fs_model``, once every run's gesture is known to build into it:
     a gesture the model cannot simulate (longer than it allows, a bow position it cannot
@@ -312,18 +312,28 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
 #: ``[string]`` keys of ``instrument.toml`` that set the nominal model's losses. They are not
 #: fitted (docs/design/residual-metric.md, "Known limits"), so a measured Q belongs here.
 LOSS_KEYS = ("q_first", "q_ref", "q_ref_hz")
+#: and the one that says whether the ends hold a static deflection (``string.rigid_at_dc``)
+RIGID_KEY = "rigid_at_dc"
 
 
-def _nominal_string(session: Any) -> dict[str, float]:
+def _nominal_string(session: Any) -> dict[str, float | bool]:
     """The ``[string]`` section of the base model: the session's f0 and Z0, and the losses
-    where ``instrument.toml`` gives them (else the model's defaults). Refuses a bad loss value
-    naming the file and key."""
+    (and ``rigid_at_dc``) where ``instrument.toml`` gives them (else the model's defaults).
+    Refuses a bad value naming the file and key."""
     from playmap.config import SimConfig, build
     from playmap.errors import InputError
 
     table = session.instrument.get("string", {})  # a table: read_session checked it
     where = str(Path(session.path) / INSTRUMENT)
-    string = {"f0_hz": float(session.f0_hz), "z0_kg_s": float(session.z0_kg_s)}
+    string: dict[str, float | bool] = {
+        "f0_hz": float(session.f0_hz),
+        "z0_kg_s": float(session.z0_kg_s),
+    }
+    rigid = table.get(RIGID_KEY)
+    if rigid is not None:
+        if not isinstance(rigid, bool):
+            raise InputError(where, f"[string] {RIGID_KEY} must be true or false, got {rigid!r}")
+        string[RIGID_KEY] = rigid
     for key in LOSS_KEYS:
         value = table.get(key)
         if value is None:
@@ -703,7 +713,8 @@ def diagnose(
                 "q_first": nominal.string.q_first,
                 "q_ref": nominal.string.reference_q,
                 "q_ref_hz": nominal.string.q_ref_hz,
-                "from_instrument_toml": [k for k in LOSS_KEYS if k in string],
+                "rigid_at_dc": nominal.string.rigid_at_dc,
+                "from_instrument_toml": [k for k in (*LOSS_KEYS, RIGID_KEY) if k in string],
             },
         },
         traces=traces,

@@ -241,6 +241,12 @@ class Report:
                     "q_ref_hz under [string])"
                 )
                 + ".",
+                (
+                    "The string's ends hold a static deflection (rigid_at_dc)."
+                    if losses.get("rigid_at_dc")
+                    else "The string's ends leak a static deflection, as the model's default "
+                    "does (rigid_at_dc = true under [string] makes them hold it)."
+                ),
             ]
         lines += [
             "",

@@ -520,10 +520,13 @@ def _resampled_like(b: np.ndarray, a: np.ndarray) -> np.ndarray:
 
 def _shape_distance(a: np.ndarray, b: np.ndarray) -> float:
     """Normalised RMS difference of two unit-RMS period averages at their best circular
-    shift: ``sqrt(2 - 2 max_k corr_k)`` (0 equal, 1.41 uncorrelated)."""
+    shift: ``sqrt(2 - 2 max_k corr_k)`` (0 equal, 1.41 uncorrelated), taken as the RMS of
+    the difference at that shift (the square root of ``2 - 2 corr`` would turn the FFT's
+    rounding into a distance of 1e-8 between equal shapes)."""
     b = _resampled_like(b, a)
     cc = np.fft.irfft(np.fft.rfft(a) * np.conj(np.fft.rfft(b)), a.size) / a.size
-    return math.sqrt(max(0.0, 2.0 - 2.0 * float(np.max(cc))))
+    shifted = np.roll(b, int(np.argmax(cc)))
+    return math.sqrt(float(np.mean((a - shifted) ** 2)))
 
 
 def _magnitude_distance(a: np.ndarray, b: np.ndarray) -> float:

@@ -439,7 +439,9 @@ def _run_full(
     torsion, m_tb, m_tn, n_allpass, contact_growth, hair_mode, stop_periods, min_stop_sample,
     record, min_stop_helmholtz_sample, stop_periods_other]``. ``reals`` (float64):
     ``[b0_bridge, a1_bridge, b0_nut, a1_nut, zt, b0_tb, a1_tb, b0_tn, a1_tn, a_allpass,
-    growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol]``.
+    growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol,
+    gain_bridge, gain_nut, restore_pole_bridge, restore_pole_nut]`` (the ends' reflections as
+    :class:`playmap.physics.string.ReflectionFilter` computes them).
     ``record``: 0 nothing, 1 every output, 2 the bridge force (the base loop then leaves
     ``out_v``, ``out_f`` and ``out_stuck`` untouched; the other loops record everything as
     for 1, so those must be full length either way). ``thermal_mode``: 0 none, 1 the thermal
@@ -485,6 +487,15 @@ def _run_full(
     dt = reals[15]
     period = reals[16]
     stop_tol = reals[17]
+    # the ends' DC restoration (string.ReflectionFilter): y = g y1 + (1 - g) s
+    g_b = reals[18]
+    g_n = reals[19]
+    p_b = reals[20]
+    p_n = reals[21]
+    gs_b = 1.0 - g_b
+    gs_n = 1.0 - g_n
+    ps_b = 1.0 - p_b
+    ps_n = 1.0 - p_n
 
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
@@ -504,7 +515,11 @@ def _run_full(
 
     # filter and state (wave states are the negated loss-filter outputs)
     rb = 0.0
+    rb1 = 0.0
+    sb = 0.0
     wn = 0.0
+    wn1 = 0.0
+    sn = 0.0
     wtb = 0.0
     wtn = 0.0
     slip_dir = 0  # 0 sticking, else the sign of x0 while slipping
@@ -572,7 +587,9 @@ def _run_full(
             y_ap = a_ap * x_n + ap_state[i]
             ap_state[i] = x_n - a_ap * y_ap
             x_n = y_ap
-        wn = nb0_n * x_n + a1_n * wn
+        wn1 = nb0_n * x_n + a1_n * wn1
+        sn = p_n * sn + ps_n * wn1
+        wn = g_n * wn1 + gs_n * sn
         vh = wb + wn
         xtb = 0.0
         wtb_r = 0.0
@@ -729,7 +746,9 @@ def _run_full(
             buf_tb[_u(t & mask)] = wtn + ftt
             buf_tn[_u(t & mask)] = wtb + ftt
         a = buf_a[_u((t - n_tb) & mask)]
-        rb = nb0_b * a + a1_b * rb
+        rb1 = nb0_b * a + a1_b * rb1
+        sb = p_b * sb + ps_b * rb1
+        rb = g_b * rb1 + gs_b * sb
         buf_b[_u(t & mask)] = rb
 
         if not math.isfinite(v) or not math.isfinite(f):
@@ -830,6 +849,15 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
     a1_tn = reals[8]
     period = reals[16]
     stop_tol = reals[17]
+    # the ends' DC restoration (string.ReflectionFilter): y = g y1 + (1 - g) s
+    g_b = reals[18]
+    g_n = reals[19]
+    p_b = reals[20]
+    p_n = reals[21]
+    gs_b = 1.0 - g_b
+    gs_n = 1.0 - g_n
+    ps_b = 1.0 - p_b
+    ps_n = 1.0 - p_n
 
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
@@ -845,7 +873,11 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
 
     # filter and state (wave states are the negated loss-filter outputs)
     rb = 0.0
+    rb1 = 0.0
+    sb = 0.0
     wn = 0.0
+    wn1 = 0.0
+    sn = 0.0
     wtb = 0.0
     wtn = 0.0
     slip_dir = 0
@@ -937,7 +969,9 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
         x_n = (
             (hn3 * ring[_u(i_n + 1)] + hn2 * ring[_u(i_n + 9)]) + hn1 * ring[_u(i_n + 17)]
         ) + hn0 * ring[_u(i_n + 25)]
-        wn = nb0_n * x_n + a1_n * wn
+        wn1 = nb0_n * x_n + a1_n * wn1
+        sn = p_n * sn + ps_n * wn1
+        wn = g_n * wn1 + gs_n * sn
         vh = wb + wn
         if torsion_on:
             itb = (t8 - off_tb) & mask8
@@ -1081,7 +1115,9 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
             ring[_u(iw + 3)] = utb
             ring[_u(iw + 4)] = utn
         a = ring[_u((t8 - off_a) & mask8)]
-        rb = nb0_b * a + a1_b * rb
+        rb1 = nb0_b * a + a1_b * rb1
+        sb = p_b * sb + ps_b * rb1
+        rb = g_b * rb1 + gs_b * sb
         ring[_u(iw + 2)] = rb
         if iw < 24:  # the first three positions are mirrored past the end
             ring[_u(iw + size8 + 1)] = un
@@ -1224,6 +1260,15 @@ def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
     a1_n = reals[3]
     period = reals[16]
     stop_tol = reals[17]
+    # the ends' DC restoration (string.ReflectionFilter): y = g y1 + (1 - g) s
+    g_b = reals[18]
+    g_n = reals[19]
+    p_b = reals[20]
+    p_n = reals[21]
+    gs_b = 1.0 - g_b
+    gs_n = 1.0 - g_n
+    ps_b = 1.0 - p_b
+    ps_n = 1.0 - p_n
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
 
@@ -1231,7 +1276,11 @@ def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
     y_str = y_trans + 0.0
     inv_y = 1.0 / y_str
     rb = 0.0
+    rb1 = 0.0
+    sb = 0.0
     wn = 0.0
+    wn1 = 0.0
+    sn = 0.0
     slip_dir = 0  # 0 sticking, else the sign of x0 while slipping
     es = np.zeros(ES_SIZE)  # early-stop state, allocated once before the loop
     es[11] = -1.0
@@ -1272,7 +1321,9 @@ def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
             x_n = (
                 (hn3 * lin[_u(i_n + 1)] + hn2 * lin[_u(i_n + 5)]) + hn1 * lin[_u(i_n + 9)]
             ) + hn0 * lin[_u(i_n + 13)]
-            wn = nb0_n * x_n + a1_n * wn
+            wn1 = nb0_n * x_n + a1_n * wn1
+            sn = p_n * sn + ps_n * wn1
+            wn = g_n * wn1 + gs_n * sn
             vh = wb + wn
 
             x0 = ((vb - wn) - wb_r) - hb0 * xb
@@ -1307,7 +1358,9 @@ def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
             lin[_u(q)] = wn + fy
             lin[_u(q + 1)] = un
             a = lin[_u(q - off_a)]
-            rb = nb0_b * a + a1_b * rb
+            rb1 = nb0_b * a + a1_b * rb1
+            sb = p_b * sb + ps_b * rb1
+            rb = g_b * rb1 + gs_b * sb
             lin[_u(q + 2)] = rb
             out_bridge[ut] = z0 * (a - rb)
             if vf_on:
@@ -1390,7 +1443,9 @@ def run_msw(
     torsion, m_tb, m_tn, n_allpass, contact_growth, hair_mode, stop_periods, min_stop_sample,
     record, min_stop_helmholtz_sample, stop_periods_other]``. ``reals`` (float64):
     ``[b0_bridge, a1_bridge, b0_nut, a1_nut, zt, b0_tb, a1_tb, b0_tn, a1_tn, a_allpass,
-    growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol]``.
+    growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol,
+    gain_bridge, gain_nut, restore_pole_bridge, restore_pole_nut]`` (the ends' reflections as
+    :class:`playmap.physics.string.ReflectionFilter` computes them).
     ``record``: 0 nothing, 1 every output, 2 the bridge force (the base loop then leaves
     ``out_v``, ``out_f`` and ``out_stuck`` untouched; the other loops record everything as
     for 1, so those must be full length either way). ``thermal_mode``: 0 none, 1 the thermal

@@ -21,11 +21,11 @@ from playmap.physics import friction as fr
 from playmap.physics.gesture import bow_force_n, bow_speed_m_s, settle_time_s
 from playmap.physics.string import (
     Dispersion,
-    OnePole,
+    ReflectionFilter,
     design_dispersion,
     design_loss_filter,
     lagrange3,
-    onepole_phase_delays,
+    reflection_phase_delays,
 )
 
 #: Early stop: periods that another pattern (multiple slip, or no slip at all) must hold after
@@ -55,30 +55,35 @@ class KernelInputs(NamedTuple):
     n_allpass: int
     f0_hz: float
     sample_rate_hz: float
-    bridge_filter: OnePole
-    nut_filter: OnePole
+    bridge_filter: ReflectionFilter
+    nut_filter: ReflectionFilter
 
 
-def _end_filter(share: float, cfg: SimConfig, fs: float, key: str) -> OnePole:
+def _end_filter(share: float, cfg: SimConfig, fs: float, key: str) -> ReflectionFilter:
     s = cfg.string
     l0, l2 = s.loss_coefficients()
     f0 = s.fundamental_hz
     n_ref = s.q_ref_hz / f0
     return design_loss_filter(
-        share * (l0 + l2), share * (l0 + l2 * n_ref**2), f0, s.q_ref_hz, fs, key
+        share * (l0 + l2), share * (l0 + l2 * n_ref**2), f0, s.q_ref_hz, fs, key, s.rigid_at_dc
     )
 
 
 @functools.lru_cache(maxsize=256)
 def _dispersion(
-    inharmonicity: float, period: float, f0: float, fs: float, a_bridge: float, a_nut: float
+    inharmonicity: float,
+    period: float,
+    f0: float,
+    fs: float,
+    bridge: ReflectionFilter,
+    nut: ReflectionFilter,
 ) -> Dispersion:
     """The dispersion allpass chain, compensating the loss filters' own dispersion (cached:
     the fit takes milliseconds to a second and a sweep asks for the same one in every cell)."""
 
     def excess_delay(omega: np.ndarray) -> np.ndarray:
         w = np.concatenate([[2.0 * math.pi * f0 / fs], omega])
-        d = onepole_phase_delays(a_bridge, w) + onepole_phase_delays(a_nut, w)
+        d = reflection_phase_delays(bridge, w) + reflection_phase_delays(nut, w)
         return np.asarray(d[1:] - d[0])
 
     return design_dispersion(inharmonicity, period, f0, fs, excess_delay=excess_delay)
@@ -100,14 +105,21 @@ def prepare(config: SimConfig) -> KernelInputs:
     nut = _end_filter(1.0 - share, config, fs, "string.q_ref")
     if g.beta * period - bridge.phase_delay_f0 < 2.0:
         # Very near the bridge the low-pass's own delay would not fit in the bow-bridge round
-        # trip: the bridge then reflects with its share of the loss at f0, flat in frequency,
-        # and the nut end takes all the frequency-dependent loss (the loop's loss is unchanged).
+        # trip: the bridge then reflects with its share of the loss at f0, flat in frequency
+        # above the DC restoration's corner, and the nut end takes all the frequency-dependent
+        # loss (the loop's loss is unchanged).
         l0, l2 = s.loss_coefficients()
         n_ref = s.q_ref_hz / f0
         flat = share * (l0 + l2)
-        bridge = OnePole(b0=math.exp(-flat), a1=0.0, phase_delay_f0=0.0)
+        bridge = design_loss_filter(flat, flat, f0, s.q_ref_hz, fs, "string.q_ref", s.rigid_at_dc)
         nut = design_loss_filter(
-            (l0 + l2) - flat, (l0 + l2 * n_ref**2) - flat, f0, s.q_ref_hz, fs, "string.q_ref"
+            (l0 + l2) - flat,
+            (l0 + l2 * n_ref**2) - flat,
+            f0,
+            s.q_ref_hz,
+            fs,
+            "string.q_ref",
+            s.rigid_at_dc,
         )
 
     # bridge side: integer stretch to the bridge, filter, fractional stretch back
@@ -128,7 +140,7 @@ def prepare(config: SimConfig) -> KernelInputs:
     # nut side: fractional stretch, optional dispersion allpasses, filter
     round_n = (1.0 - g.beta) * period - nut.phase_delay_f0
     disp = (
-        _dispersion(eff.bending_stiffness.inharmonicity, period, f0, fs, bridge.a1, nut.a1)
+        _dispersion(eff.bending_stiffness.inharmonicity, period, f0, fs, bridge, nut)
         if eff.bending_stiffness.enabled
         else Dispersion(0, 0.0, 0.0)
     )
@@ -147,7 +159,7 @@ def prepare(config: SimConfig) -> KernelInputs:
     zt = z0 * tor.impedance_ratio
     m_tb = m_tn = 2
     h_tb = h_tn = np.zeros(4)
-    tb = tn = OnePole(0.0, 0.0, 0.0)
+    tb = tn = ReflectionFilter(0.0, 0.0, 1.0, 0.0, 0.0)
     if tor.enabled:
         ft0 = tor.speed_ratio * f0
         loss1 = math.pi / tor.q
@@ -240,6 +252,10 @@ def prepare(config: SimConfig) -> KernelInputs:
             1.0 / fs,
             period,
             STOP_TOLERANCE,
+            bridge.gain,
+            nut.gain,
+            bridge.restore_pole,
+            nut.restore_pole,
         ]
     )
     return KernelInputs(
