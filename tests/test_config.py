@@ -91,6 +91,8 @@ def test_set_dotted_axis_name() -> None:
         ("simulation.early_stop_periods=5", "simulation.early_stop_periods"),
         ("simulation.early_stop_periods=15.5", "simulation.early_stop_periods"),
         ("simulation.early_stop_periods=true", "simulation.early_stop_periods"),
+        ("string.rigid_at_dc=1", "string.rigid_at_dc: must be true or false"),
+        ("string.dc_corner_f0=0.01", "string.dc_corner_f0: must be between 0.05 and 4"),
         # 1.5 periods of the cello D: shorter than the classifier's steady window
         ("gesture.duration_s=0.01", "gesture.duration_s: must span at least 10 periods"),
         ("grid.gesture.force_n.values=[1.0]", "grid.gesture.force_n: sweeps gesture.force_n, as"),

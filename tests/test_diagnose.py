@@ -1114,3 +1114,26 @@ def test_the_summary_flags_edge_fits_and_components_the_effect_made_worse():
     assert "Made worse by the chosen effect: regime (0.250 → 0.750, weight 0" in text
     quiet = _summary_report(worsened=[], candidates=[]).summary_markdown()
     assert "Made worse" not in quiet and "edge of its search range" not in quiet
+
+
+def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):
+    """``rigid_at_dc = true`` under ``[string]``: the ends hold a static deflection, and how
+    far they yield to it is fitted with the friction (a body's stiffness is not in a
+    session); the report, the summary and the improved config carry it."""
+    from playmap.config import load_sweep_config
+    from playmap.diagnose import diagnose
+    from playmap.diagnose.calibrate import END_CORNER
+
+    folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(4.0,))
+    toml = folder / "instrument.toml"
+    toml.write_text(toml.read_text().replace("[string]", "[string]\nrigid_at_dc = true"))
+    config = tmp_path / "improved.toml"
+    report = diagnose(folder, tmp_path / "r.json", workers=0, budget=0.05, out_config=config)
+    corner = report.calibrated_params["end_corner_f0"]
+    assert END_CORNER.lo <= corner <= END_CORNER.hi
+    assert report.settings["nominal_losses"]["rigid_at_dc"] is True
+    summary = (tmp_path / "r.md").read_text()
+    assert "The string's ends hold a static deflection" in summary
+    assert "end_corner_f0" in summary
+    string = load_sweep_config(config).sim.string
+    assert string.rigid_at_dc and string.dc_corner_f0 == pytest.approx(corner)

@@ -170,6 +170,16 @@ def test_a_static_deflection_held_by_the_bow_does_not_leak_from_rigid_ends(
     assert end == pytest.approx(half, abs=0.01)  # no leak over time
 
 
+def test_rigid_ends_yield_more_the_lower_their_corner():
+    """Causality ties the ends' loss at f0 to a yield at DC, about the loss over the corner
+    frequency (``string.dc_corner_f0``): the static force falls as the corner falls."""
+    ratios = [
+        _held_deflection_ratios(30, 208, "string.rigid_at_dc=true", f"string.dc_corner_f0={c}")[1]
+        for c in (0.2, 0.5, 2.0)
+    ]
+    assert ratios[0] < ratios[1] - 0.05 < ratios[2] - 0.1 < 0.99
+
+
 def test_the_default_ends_leak_a_static_deflection_as_documented():
     """Off (the default), each end's loss at f0 also drains a static deflection: the force
     falls behind the rigid string's, further as time goes on, and much further for a lossy

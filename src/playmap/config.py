@@ -121,7 +121,9 @@ class StringConfig:
     by a body whose admittance vanishes at DC do; off (the default, as every map so far was
     made), each end's loss at f0 also drains a static deflection held by the bow, a leak that
     softens the build-up before the first slip, the more so the lower ``q_first``
-    (docs/design/kernel.md, "Losses").
+    (docs/design/kernel.md, "Losses"). ``dc_corner_f0``: with ``rigid_at_dc``, the corner
+    (a fraction of f0) below which the ends' loss gives way to a static stiffness; the lower,
+    the more the ends yield to a static force (a softer body).
     """
 
     SECTION: ClassVar[str] = "string"
@@ -135,6 +137,7 @@ class StringConfig:
     q_ref_hz: float = 2000.0
     bridge_loss_share: float = 0.5
     rigid_at_dc: bool = False
+    dc_corner_f0: float = 0.5
 
     def __post_init__(self) -> None:
         _require(
@@ -151,6 +154,11 @@ class StringConfig:
             q_first=self.q_first,
             q_ref=self.q_ref,
             q_ref_hz=self.q_ref_hz,
+        )
+        _require(
+            _finite(self.dc_corner_f0) and 0.05 <= self.dc_corner_f0 <= 4.0,
+            "string.dc_corner_f0",
+            "must be between 0.05 and 4 (a fraction of f0)",
         )
         _require(
             _finite(self.bridge_loss_share) and 0.0 <= self.bridge_loss_share <= 1.0,

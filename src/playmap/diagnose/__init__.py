@@ -25,6 +25,7 @@ from playmap.diagnose.calibrate import (
     Calibration,
     Evaluator,
     GestureSpec,
+    base_space,
     calibrate_base,
     simulate_waveform,
     through_sensor,
@@ -349,6 +350,15 @@ def _nominal_string(session: Any) -> dict[str, float | bool]:
     return string
 
 
+def _with_end_corner(params: dict[str, float], config: Any) -> dict[str, float]:
+    """The calibrated values, with the ends' fitted yield where they are rigid at DC (a
+    refined calibration carries it in its config, not among its friction values)."""
+    out = dict(params)
+    if config.string.rigid_at_dc:
+        out["end_corner_f0"] = float(config.string.dc_corner_f0)
+    return out
+
+
 def diagnose(
     session_path: str | Path,
     report_path: str | Path,
@@ -476,14 +486,19 @@ def diagnose(
             nominal, gestures, measured, session.f0_hz, features=fcfg, residual=rcfg, client=client
         )
         # 2-3. simulate with the base model and calibrate it
-        say(f"[3/7] calibrating the base model (friction mu_s, mu_d, v0) at {fs_model:g} Hz")
+        fitted = "friction mu_s, mu_d, v0" + (
+            " and the ends' yield" if ev.base.string.rigid_at_dc else ""
+        )
+        say(f"[3/7] calibrating the base model ({fitted}) at {fs_model:g} Hz")
         cal_iter = max(2, int(round(10 * budget)))
+        space = base_space(ev.base)
         # at most: the nominal model, the mu_s grid and every generation of the evolution
-        cal_models = 1 + CALIBRATION_GRID_POINTS + popsize * 3 * (cal_iter + 1)
+        cal_models = 1 + CALIBRATION_GRID_POINTS + popsize * len(space.params) * (cal_iter + 1)
         with _stage_bar(show, "calibrate", n * cal_models, "simulations", ev):
             cal: Calibration = calibrate_base(
                 ev,
                 seed=seed,
+                space=space,
                 grid_points=CALIBRATION_GRID_POINTS,
                 popsize=popsize,
                 maxiter=cal_iter,
@@ -669,7 +684,7 @@ def diagnose(
         best_effect=decision.best_effect,
         effect_params=dict(chosen.params) if chosen is not None else {},
         base_params=dict(chosen.base_params) if chosen is not None else dict(cal.params),
-        calibrated_params=dict(cal.params),
+        calibrated_params=_with_end_corner(cal.params, cal.config),
         candidates=candidates,
         components_before=mean_before,
         components_after=mean_after,

@@ -46,11 +46,13 @@ from playmap.diagnose.residual import (
 
 __all__ = [
     "BASE_SPACE",
+    "RIGID_END_SPACE",
     "Calibration",
     "Evaluator",
     "GestureSpec",
     "Param",
     "ParamSpace",
+    "base_space",
     "calibrate_base",
     "simulate_features",
     "through_sensor",
@@ -212,6 +214,20 @@ BASE_SPACE = ParamSpace(
     ),
     fixed=(("friction.law", "hyperbolic"),),
 )
+
+#: With ends rigid at DC (``string.rigid_at_dc``), how far they yield to a static force is
+#: as uncertain as the friction (a body's stiffness is not in a session), so it is fitted too:
+#: the corner below which their loss gives way to a static stiffness, a fraction of f0.
+END_CORNER = Param("end_corner_f0", "string.dc_corner_f0", 0.1, 2.0, log=True)
+RIGID_END_SPACE = ParamSpace(
+    "base", (*BASE_SPACE.params, END_CORNER), fixed=(("friction.law", "hyperbolic"),)
+)
+
+
+def base_space(config: SimConfig) -> ParamSpace:
+    """The base model's uncertain parameters for ``config``: the friction's, and the ends'
+    yield where they are rigid at DC."""
+    return RIGID_END_SPACE if config.string.rigid_at_dc else BASE_SPACE
 
 
 # --------------------------------------------------------------------------------------------

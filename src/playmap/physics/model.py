@@ -65,7 +65,14 @@ def _end_filter(share: float, cfg: SimConfig, fs: float, key: str) -> Reflection
     f0 = s.fundamental_hz
     n_ref = s.q_ref_hz / f0
     return design_loss_filter(
-        share * (l0 + l2), share * (l0 + l2 * n_ref**2), f0, s.q_ref_hz, fs, key, s.rigid_at_dc
+        share * (l0 + l2),
+        share * (l0 + l2 * n_ref**2),
+        f0,
+        s.q_ref_hz,
+        fs,
+        key,
+        s.rigid_at_dc,
+        s.dc_corner_f0,
     )
 
 
@@ -111,7 +118,9 @@ def prepare(config: SimConfig) -> KernelInputs:
         l0, l2 = s.loss_coefficients()
         n_ref = s.q_ref_hz / f0
         flat = share * (l0 + l2)
-        bridge = design_loss_filter(flat, flat, f0, s.q_ref_hz, fs, "string.q_ref", s.rigid_at_dc)
+        bridge = design_loss_filter(
+            flat, flat, f0, s.q_ref_hz, fs, "string.q_ref", s.rigid_at_dc, s.dc_corner_f0
+        )
         nut = design_loss_filter(
             (l0 + l2) - flat,
             (l0 + l2 * n_ref**2) - flat,
@@ -120,6 +129,7 @@ def prepare(config: SimConfig) -> KernelInputs:
             fs,
             "string.q_ref",
             s.rigid_at_dc,
+            s.dc_corner_f0,
         )
 
     # bridge side: integer stretch to the bridge, filter, fractional stretch back

@@ -126,11 +126,12 @@ def design_loss_filter(
     fs_hz: float,
     key: str,
     rigid_at_dc: bool = False,
+    corner_f0: float = DC_RESTORE_CORNER,
 ) -> ReflectionFilter:
     """Reflection filter with ``-ln|H|`` = the given losses (nepers) at f0 and f_ref.
 
     ``rigid_at_dc``: unit gain at DC (the string's ends), the flat gain restored below a
-    corner of ``DC_RESTORE_CORNER f0``; else the plain one-pole ``g (1 - a) / (1 - a z^-1)``,
+    corner of ``corner_f0 f0``; else the plain one-pole ``g (1 - a) / (1 - a z^-1)``,
     whose DC gain is ``g`` (the torsional lines). With the restoration the pole and the flat
     gain are found by a few rounds of: the pole for the loss difference that the restoration
     leaves, then the gain that makes the loss at f0 exact (the restoration's own loss
@@ -150,7 +151,7 @@ def design_loss_filter(
             phase_delay_f0=onepole_phase_delay(a, w0),
         )
 
-    p = math.exp(-2.0 * math.pi * DC_RESTORE_CORNER * f0_hz / fs_hz)
+    p = math.exp(-2.0 * math.pi * corner_f0 * f0_hz / fs_hz)
     low_0 = (1.0 - p) / (1.0 - p * cmath.exp(-1j * w0))
     low_r = (1.0 - p) / (1.0 - p * cmath.exp(-1j * wr))
     g = math.exp(-loss_f0_np)
