@@ -272,6 +272,18 @@ def _ring_out(ring: np.ndarray, nl: int, line: int, buf: np.ndarray, mask: int) 
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _restoration(reals: np.ndarray) -> tuple[float, ...]:
+    """The ends' DC restoration (:class:`playmap.physics.string.ReflectionFilter`), ``y = g y1
+    + (1 - g) s`` with ``s = p s + (1 - p) y1``: ``(g, 1 - g, p, 1 - p)`` of the bridge, then
+    of the nut (``g`` 1 and ``p`` 0: the plain one-pole)."""
+    g_b = reals[18]
+    g_n = reals[19]
+    p_b = reals[20]
+    p_n = reals[21]
+    return g_b, 1.0 - g_b, p_b, 1.0 - p_b, g_n, 1.0 - g_n, p_n, 1.0 - p_n
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _checked(out_v: np.ndarray, out_f: np.ndarray, result: int) -> int:
     """``result`` (the samples simulated), or ``STATUS_NONFINITE`` if any recorded ``v`` or
     ``f`` is not finite: the specialised loops test the recorded outputs once, at the end,
@@ -487,15 +499,7 @@ def _run_full(
     dt = reals[15]
     period = reals[16]
     stop_tol = reals[17]
-    # the ends' DC restoration (string.ReflectionFilter): y = g y1 + (1 - g) s
-    g_b = reals[18]
-    g_n = reals[19]
-    p_b = reals[20]
-    p_n = reals[21]
-    gs_b = 1.0 - g_b
-    gs_n = 1.0 - g_n
-    ps_b = 1.0 - p_b
-    ps_n = 1.0 - p_n
+    g_b, gs_b, p_b, ps_b, g_n, gs_n, p_n, ps_n = _restoration(reals)
 
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
@@ -849,15 +853,7 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
     a1_tn = reals[8]
     period = reals[16]
     stop_tol = reals[17]
-    # the ends' DC restoration (string.ReflectionFilter): y = g y1 + (1 - g) s
-    g_b = reals[18]
-    g_n = reals[19]
-    p_b = reals[20]
-    p_n = reals[21]
-    gs_b = 1.0 - g_b
-    gs_n = 1.0 - g_n
-    ps_b = 1.0 - p_b
-    ps_n = 1.0 - p_n
+    g_b, gs_b, p_b, ps_b, g_n, gs_n, p_n, ps_n = _restoration(reals)
 
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
@@ -1260,15 +1256,7 @@ def _base_loop(args: tuple, es_on: bool, vf_on: bool) -> int:
     a1_n = reals[3]
     period = reals[16]
     stop_tol = reals[17]
-    # the ends' DC restoration (string.ReflectionFilter): y = g y1 + (1 - g) s
-    g_b = reals[18]
-    g_n = reals[19]
-    p_b = reals[20]
-    p_n = reals[21]
-    gs_b = 1.0 - g_b
-    gs_n = 1.0 - g_n
-    ps_b = 1.0 - p_b
-    ps_n = 1.0 - p_n
+    g_b, gs_b, p_b, ps_b, g_n, gs_n, p_n, ps_n = _restoration(reals)
     hb0, hb1, hb2, hb3 = h_bridge[0], h_bridge[1], h_bridge[2], h_bridge[3]
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
 

@@ -1,14 +1,17 @@
 """Derived string quantities and the digital filters of the travelling-wave loop.
 
 Pure numpy/scipy. The loop's losses are given per round trip as ``L0 + L2 (f/f0)^2`` nepers
-(see :class:`playmap.config.StringConfig`); each end reflects with ``-H(z)``, ``H`` a one-pole
-low-pass with unit gain at DC, ``(1 - a) / (1 - a z^-1)``, followed by ``M(z) = g + (1 - g)
-(1 - p) / (1 - p z^-1)``: a flat gain ``g`` above a corner at half of f0 and unit gain at DC,
-so that a static deflection held by the bow is reflected whole, as by a termination that is
-rigid at DC (a body's admittance vanishes there: physics.md, "Body / bridge termination").
-``a`` and ``g`` are solved so that the loss is exact at the fundamental and at the reference
-frequency. ``|H| <= 1`` at every frequency, so each reflection is passive and the loop cannot
-gain energy. The torsional lines keep the older form (``M = g``, a flat loss down to DC).
+(see :class:`playmap.config.StringConfig`); each end reflects with ``-H(z)``, by default a
+one-pole low-pass ``H(z) = g (1 - a) / (1 - a z^-1)`` whose gain ``g`` and pole ``a`` are solved
+so that the loss is exact at the fundamental and at the reference frequency; its DC gain is
+``g``, so a static deflection leaks. With ``string.rigid_at_dc`` the one-pole has unit gain at
+DC, ``(1 - a) / (1 - a z^-1)``, and is followed by ``M(z) = g + (1 - g) (1 - p) / (1 - p z^-1)``:
+the flat gain ``g`` above a corner (``string.dc_corner_f0``, half of f0 by default) and unit gain
+at DC, so that a static deflection held by the bow is reflected whole, as by a termination that
+is rigid at DC (a body's admittance vanishes there: physics.md, "Body / bridge termination");
+``a`` and ``g`` are again solved for the two losses. ``|H| <= 1`` at every frequency either
+way, so each reflection is passive and the loop cannot gain energy. The torsional lines always
+use the plain one-pole.
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from playmap.errors import InputError
 #: f0 loss over the corner frequency. A low corner keeps the partials' losses where the
 #: ``L0 + L2 (f/f0)^2`` model puts them but yields more; a high one the reverse. At f0 / 2,
 #: for the default string (Q 500) the static stiffness is 0.7 % low and the second partial's
-#: Q 13 % low (the one-pole it replaces: 9 %); for a lossy one (Q 30 at f0) 15 % and 15 %
+#: Q 13 % low (the default one-pole: 9 %); for a lossy one (Q 30 at f0) 15 % and 15 %
 #: (at f0 / 4: 26 % and 5 %; at f0: 8 % and 38 %). docs/design/kernel.md, "Losses".
 DC_RESTORE_CORNER = 0.5
 
