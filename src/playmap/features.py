@@ -38,9 +38,8 @@ def period_average(
     # points of a fall that is nearly as steep over several of them)
     fall = folded - np.roll(folded, -1)  # fall from point i to i + 1
     steepest = int(np.argmax(fall))
-    near = (steepest + np.arange(-(n_points // 32), n_points // 32 + 1)) % n_points
-    weight = np.clip(fall[near], 0.0, None)
     offsets = np.arange(-(n_points // 32), n_points // 32 + 1)
+    weight = np.clip(fall[(steepest + offsets) % n_points], 0.0, None)
     centre = steepest + 0.5 + float(np.sum(weight * offsets) / np.sum(weight))
     phase_points = (centre + np.arange(n_points)) % n_points
     return np.interp(phase_points, np.arange(n_points + 1), np.append(folded, folded[0]))

@@ -59,18 +59,19 @@ class KernelInputs(NamedTuple):
     nut_filter: ReflectionFilter
 
 
-def _end_filter(share: float, cfg: SimConfig, fs: float, key: str) -> ReflectionFilter:
+def _end_filter(
+    cfg: SimConfig, fs: float, loss_f0_np: float, loss_ref_np: float
+) -> ReflectionFilter:
+    """One end's reflection for the given losses (nepers) at f0 and ``q_ref_hz``, with the
+    string's DC behaviour (``rigid_at_dc``, ``dc_corner_f0``)."""
     s = cfg.string
-    l0, l2 = s.loss_coefficients()
-    f0 = s.fundamental_hz
-    n_ref = s.q_ref_hz / f0
     return design_loss_filter(
-        share * (l0 + l2),
-        share * (l0 + l2 * n_ref**2),
-        f0,
+        loss_f0_np,
+        loss_ref_np,
+        s.fundamental_hz,
         s.q_ref_hz,
         fs,
-        key,
+        "string.q_ref",
         s.rigid_at_dc,
         s.dc_corner_f0,
     )
@@ -108,29 +109,19 @@ def prepare(config: SimConfig) -> KernelInputs:
     eff = config.effects
 
     share = s.bridge_loss_share
-    bridge = _end_filter(share, config, fs, "string.q_ref")
-    nut = _end_filter(1.0 - share, config, fs, "string.q_ref")
+    l0, l2 = s.loss_coefficients()
+    loss_f0 = l0 + l2  # per round trip, nepers
+    loss_ref = l0 + l2 * (s.q_ref_hz / f0) ** 2
+    bridge = _end_filter(config, fs, share * loss_f0, share * loss_ref)
+    nut = _end_filter(config, fs, (1.0 - share) * loss_f0, (1.0 - share) * loss_ref)
     if g.beta * period - bridge.phase_delay_f0 < 2.0:
         # Very near the bridge the low-pass's own delay would not fit in the bow-bridge round
         # trip: the bridge then reflects with its share of the loss at f0, flat in frequency
         # above the DC restoration's corner, and the nut end takes all the frequency-dependent
         # loss (the loop's loss is unchanged).
-        l0, l2 = s.loss_coefficients()
-        n_ref = s.q_ref_hz / f0
-        flat = share * (l0 + l2)
-        bridge = design_loss_filter(
-            flat, flat, f0, s.q_ref_hz, fs, "string.q_ref", s.rigid_at_dc, s.dc_corner_f0
-        )
-        nut = design_loss_filter(
-            (l0 + l2) - flat,
-            (l0 + l2 * n_ref**2) - flat,
-            f0,
-            s.q_ref_hz,
-            fs,
-            "string.q_ref",
-            s.rigid_at_dc,
-            s.dc_corner_f0,
-        )
+        flat = share * loss_f0
+        bridge = _end_filter(config, fs, flat, flat)
+        nut = _end_filter(config, fs, loss_f0 - flat, loss_ref - flat)
 
     # bridge side: integer stretch to the bridge, filter, fractional stretch back
     round_b = g.beta * period - bridge.phase_delay_f0
