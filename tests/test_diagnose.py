@@ -1118,11 +1118,12 @@ def test_the_summary_flags_edge_fits_and_components_the_effect_made_worse():
 
 def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):
     """``rigid_at_dc = true`` under ``[string]``: the ends hold a static deflection, and how
-    far they yield to it is fitted with the friction (a body's stiffness is not in a
-    session); the report, the summary and the improved config carry it."""
+    far they yield to it and how the loss splits between bridge and nut are fitted with the
+    friction (a body's stiffness is not in a session); the report, the summary and the
+    improved config carry both."""
     from playmap.config import load_sweep_config
     from playmap.diagnose import diagnose
-    from playmap.diagnose.calibrate import END_CORNER
+    from playmap.diagnose.calibrate import BRIDGE_SHARE, END_CORNER
 
     folder = make_session(tmp_path, "none", forces=(0.45, 1.1), accels=(4.0,))
     toml = folder / "instrument.toml"
@@ -1130,10 +1131,13 @@ def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):
     config = tmp_path / "improved.toml"
     report = diagnose(folder, tmp_path / "r.json", workers=0, budget=0.05, out_config=config)
     corner = report.calibrated_params["end_corner_f0"]
+    share = report.calibrated_params["bridge_loss_share"]
     assert END_CORNER.lo <= corner <= END_CORNER.hi
+    assert BRIDGE_SHARE.lo <= share <= BRIDGE_SHARE.hi
     assert report.settings["nominal_losses"]["rigid_at_dc"] is True
     summary = (tmp_path / "r.md").read_text()
     assert "The string's ends hold a static deflection" in summary
-    assert "end_corner_f0" in summary
+    assert "end_corner_f0" in summary and "bridge_loss_share" in summary
     string = load_sweep_config(config).sim.string
     assert string.rigid_at_dc and string.dc_corner_f0 == pytest.approx(corner)
+    assert string.bridge_loss_share == pytest.approx(share)

@@ -180,6 +180,30 @@ def test_rigid_ends_yield_more_the_lower_their_corner():
     assert ratios[0] < ratios[1] - 0.05 < ratios[2] - 0.1 < 0.99
 
 
+def test_the_first_slip_comes_later_the_more_of_the_loss_the_bridge_takes():
+    """Before the first slip the force at the bridge builds over many bow-bridge round trips
+    (the bow is near the bridge), so with ends rigid at DC a bridge that takes more of the
+    string's loss lets it build more slowly: the first slip of a bow accelerated from rest
+    comes later. Its level (mu_s F) is the same. This is why the diagnosis fits the share."""
+    times = []
+    for share in (0.2, 0.5, 0.8):
+        run = simulate(
+            cello_d(
+                "gesture.force_n=1.0",
+                "gesture.accel_m_s2=1.0",
+                "gesture.duration_s=0.12",
+                f"gesture.beta={BETA}",
+                "string.q_first=30",
+                "string.q_ref=208",
+                "string.rigid_at_dc=true",
+                f"string.bridge_loss_share={share}",
+            )
+        )
+        times.append(slip_starts(run)[0] / run.sample_rate_hz)
+    assert times[0] < times[1] < times[2]
+    assert times[2] > 1.05 * times[0]
+
+
 def test_the_default_ends_leak_a_static_deflection_as_documented():
     """Off (the default), each end's loss at f0 also drains a static deflection: the force
     falls behind the rigid string's, further as time goes on, and much further for a lossy

@@ -28,6 +28,7 @@ from playmap.diagnose.calibrate import (
     base_space,
     calibrate_base,
     simulate_waveform,
+    string_fits,
     through_sensor,
 )
 from playmap.diagnose.report import (
@@ -350,15 +351,6 @@ def _nominal_string(session: Any) -> dict[str, float | bool]:
     return string
 
 
-def _with_end_corner(params: dict[str, float], config: Any) -> dict[str, float]:
-    """The calibrated values, with the ends' fitted yield where they are rigid at DC (a
-    refined calibration carries it in its config, not among its friction values)."""
-    out = dict(params)
-    if config.string.rigid_at_dc:
-        out["end_corner_f0"] = float(config.string.dc_corner_f0)
-    return out
-
-
 def diagnose(
     session_path: str | Path,
     report_path: str | Path,
@@ -487,7 +479,7 @@ def diagnose(
         )
         # 2-3. simulate with the base model and calibrate it
         fitted = "friction mu_s, mu_d, v0" + (
-            " and the ends' yield" if ev.base.string.rigid_at_dc else ""
+            " and the ends' yield and loss split" if ev.base.string.rigid_at_dc else ""
         )
         say(f"[3/7] calibrating the base model ({fitted}) at {fs_model:g} Hz")
         cal_iter = max(2, int(round(10 * budget)))
@@ -684,7 +676,7 @@ def diagnose(
         best_effect=decision.best_effect,
         effect_params=dict(chosen.params) if chosen is not None else {},
         base_params=dict(chosen.base_params) if chosen is not None else dict(cal.params),
-        calibrated_params=_with_end_corner(cal.params, cal.config),
+        calibrated_params={**cal.params, **string_fits(base_space(cal.config), cal.config)},
         candidates=candidates,
         components_before=mean_before,
         components_after=mean_after,

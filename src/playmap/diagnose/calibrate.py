@@ -55,6 +55,7 @@ __all__ = [
     "base_space",
     "calibrate_base",
     "simulate_features",
+    "string_fits",
     "through_sensor",
 ]
 
@@ -219,15 +220,30 @@ BASE_SPACE = ParamSpace(
 #: as uncertain as the friction (a body's stiffness is not in a session), so it is fitted too:
 #: the corner below which their loss gives way to a static stiffness, a fraction of f0.
 END_CORNER = Param("end_corner_f0", "string.dc_corner_f0", 0.1, 2.0, log=True)
+#: and so is how the declared loss splits between bridge and nut: the force before the first
+#: slip builds over many bow-bridge round trips, so the bridge's share sets when the first
+#: slip comes (an independent simulator's string, bridge share about 0.77: first slips 6 %
+#: early at the default 0.5, within 1-2 % at its own; docs/design/residual-metric.md).
+BRIDGE_SHARE = Param("bridge_loss_share", "string.bridge_loss_share", 0.2, 0.9)
 RIGID_END_SPACE = ParamSpace(
-    "base", (*BASE_SPACE.params, END_CORNER), fixed=(("friction.law", "hyperbolic"),)
+    "base",
+    (*BASE_SPACE.params, END_CORNER, BRIDGE_SHARE),
+    fixed=(("friction.law", "hyperbolic"),),
 )
 
 
 def base_space(config: SimConfig) -> ParamSpace:
-    """The base model's uncertain parameters for ``config``: the friction's, and the ends'
-    yield where they are rigid at DC."""
+    """The base model's uncertain parameters for ``config``: the friction's, and with ends
+    rigid at DC their yield and the bridge's share of the loss."""
     return RIGID_END_SPACE if config.string.rigid_at_dc else BASE_SPACE
+
+
+def string_fits(space: ParamSpace, config: SimConfig) -> dict[str, float]:
+    """``config``'s values of the string parameters that ``space`` fits, by name (a refined
+    calibration carries them in its config, not among its friction values)."""
+    return {
+        p.name: float(config.get_path(p.path)) for p in space.params if p.path.startswith("string.")
+    }
 
 
 # --------------------------------------------------------------------------------------------

@@ -242,7 +242,9 @@ class Report:
                 )
                 + ".",
                 (
-                    "The string's ends hold a static deflection (rigid_at_dc)."
+                    "The string's ends hold a static deflection (rigid_at_dc); how far they "
+                    "yield to it (end_corner_f0) and the bridge's share of the loss "
+                    "(bridge_loss_share) are fitted with the friction."
                     if losses.get("rigid_at_dc")
                     else "The string's ends leak a static deflection, as the model's default "
                     "does (rigid_at_dc = true under [string] makes them hold it)."
