@@ -9,7 +9,10 @@ cluster, every stage, report and figures). Prints one JSON line: wall time, the 
 stage timings, the verdict, and the run simulations it took.
 
     .venv/bin/python benchmarks/diagnose.py [--effect torsion] [--workers 2] [--runs 48]
-        [--model-rate-hz HZ] [--keep DIR]
+        [--model-rate-hz HZ] [--rigid-ends] [--keep DIR]
+
+``--rigid-ends`` declares ``rigid_at_dc = true`` in the session's ``instrument.toml``, so the
+calibration fits the ends' yield and loss split too (two more parameters).
 """
 
 from __future__ import annotations
@@ -48,6 +51,9 @@ def main() -> None:
     parser.add_argument("--duration-s", type=float, default=0.6)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--model-rate-hz", type=float, help="the model's rate (--model-rate-hz)")
+    parser.add_argument(
+        "--rigid-ends", action="store_true", help="declare rigid_at_dc = true in instrument.toml"
+    )
     parser.add_argument("--keep", type=Path, help="copy the session and report to this folder")
     args = parser.parse_args()
     if not 1 <= args.runs <= len(FORCES_N) * len(ACCELS_M_S2):
@@ -55,6 +61,9 @@ def main() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-diagnose-") as tmp:
         root = Path(tmp)
         folder = write_session(root, args.effect, args.runs, args.duration_s, args.seed)
+        if args.rigid_ends:
+            toml = folder / "instrument.toml"
+            toml.write_text(toml.read_text().replace("[string]", "[string]\nrigid_at_dc = true"))
         report = root / "out" / "report.json"
         cmd = [
             sys.executable,
@@ -89,6 +98,7 @@ def main() -> None:
                 "model_sample_rate_hz": data["settings"]["model_sample_rate_hz"],
                 "workers": args.workers,
                 "hidden_effect": args.effect,
+                "rigid_ends_declared": args.rigid_ends,
                 "best_effect": data["best_effect"],
                 "error_before": round(data["error_before"], 4),
                 "error_after": round(data["error_after"], 4),

@@ -96,6 +96,50 @@ def test_features_ignore_offset_gain_and_delay(helmholtz_run):
     assert run_components(ref, scaled)["steady_shape"] < 0.02
 
 
+def _clean_bowed_record(first_slip_s: float = 0.04, duration_s: float = 0.3) -> np.ndarray:
+    """An idealised bridge force: a quadratic rise from rest (a bow accelerated from rest) to
+    the first slip, then a steady Helmholtz sawtooth (slow rise, sudden drop) at f0."""
+    t = np.arange(int(duration_s * FS_HZ)) / FS_HZ
+    level = 0.9
+    rise = level * (t / first_slip_s) ** 2
+    phase = np.mod(F0_HZ * (t - first_slip_s), 1.0)
+    saw = level * (0.5 + 0.5 * phase)
+    return np.where(t < first_slip_s, rise, saw)
+
+
+@pytest.mark.parametrize("mains_hz", [50.0, 60.0])
+def test_mains_hum_does_not_move_the_onset_of_a_slow_build_up(mains_hz):
+    """A hum of 3 % of the first-slip level shifts the onset of a slow rise, and so the
+    first-slip time, by a sizeable part of a period; fitted on the steady part and removed,
+    it no longer does. The removal leaves a hum-free record alone."""
+    from playmap.diagnose.residual import FeatureConfig, extract_features, mains_hum
+
+    x = _clean_bowed_record()
+    ref = extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
+    assert ref.regime == 1 and math.isfinite(ref.first_slip_periods)
+    t = np.arange(x.size) / FS_HZ
+    keep = FeatureConfig(remove_mains_hum=False)
+    shifts = []
+    for phase in np.linspace(0.0, 2.0 * np.pi, 6, endpoint=False):
+        hum = 0.03 * 0.9 * np.sin(2 * np.pi * mains_hz * t + phase)
+        kept = extract_features(x + hum, FS_HZ, F0_HZ, BETA, 1.0, keep)
+        removed = extract_features(x + hum, FS_HZ, F0_HZ, BETA, 1.0)
+        shifts.append([kept.first_slip_periods, removed.first_slip_periods])
+    kept_shift, removed_shift = np.max(np.abs(np.array(shifts) - ref.first_slip_periods), axis=0)
+    assert kept_shift > 0.1
+    assert removed_shift < 0.2 * kept_shift
+    assert not np.any(mains_hum(x, FS_HZ, F0_HZ))
+
+
+def test_a_steady_state_without_a_hum_line_is_left_alone():
+    """Broadband content below f0 (noise standing in for an aperiodic steady state) has no
+    line at the mains frequency: nothing is removed."""
+    from playmap.diagnose.residual import mains_hum
+
+    noise = np.random.default_rng(4).normal(size=int(0.3 * FS_HZ))
+    assert not np.any(mains_hum(noise, FS_HZ, F0_HZ))
+
+
 @pytest.mark.parametrize("cutoff_hz", [3500.0, 6000.0])
 def test_a_known_or_profiled_sensor_rolloff_is_seen_in_the_steady_shape(helmholtz_run, cutoff_hz):
     from playmap.diagnose.residual import (

@@ -563,3 +563,19 @@ def test_a_panel_per_swept_v0_draws_its_own_hyperbolic_lines():
     assert f_max_n(fast, beta, 0.1) == pytest.approx(2 * 0.55 * (0.1 + beta * 0.5) / (beta * 0.5))
     other = store_params(schelleng_ds(**{"friction.law": "exponential"}))
     assert params_for_panel(other, "friction.v0_m_s", 0.5).v0_m_s is None  # not its curve
+
+
+def test_the_title_names_the_string_preset_the_friction_law_and_the_effects():
+    """A figure in a paper must say which model made it, not only its Z0 and mu values."""
+    plain = render(synthetic_result_dataset({"force": F, "beta": B})).get_suptitle()
+    assert "cello_d, hyperbolic friction" in plain and "+" not in plain
+    ds = synthetic_result_dataset(
+        {"force": F, "beta": B},
+        config={
+            "string.preset": "violin_e",
+            "friction.law": "exponential",
+            "effects.torsion.enabled": True,
+        },
+    )
+    title = render(ds).get_suptitle()
+    assert "violin_e, exponential friction, + torsion" in title

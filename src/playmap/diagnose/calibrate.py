@@ -294,6 +294,7 @@ def simulate_features(
 
     _memoize_dispersion()
     key, config, items, f0_hz, fcfg, sensor = task
+    fcfg = dataclasses.replace(fcfg, remove_mains_hum=False)  # a simulation has no mains hum
     out: list[tuple[int, RunFeatures | None]] = []
     for index, spec in items:
         try:

@@ -10,7 +10,8 @@ same way on the recorded and on the simulated bridge force:
   both signals (so an unknown sensor roll-off above that band barely matters);
 - ``first_slip_time``: nominal periods from the onset of the bridge force (its first 10 %
   rise towards the first-slip level) to the first slip; onset-aligned, so pre-roll and
-  trigger delays drop out;
+  trigger delays drop out; a mains hum line, which would move the onset of a slow rise, is
+  fitted on the steady part and removed first where one stands out (:func:`mains_hum`);
 - ``first_slip_level``: the bridge-force peak before the first slip over the run's own
   steady slip drop (gain-free; physically ``mu_s F_b`` over ``2 Z0 v_b / beta``);
 - ``pre_helmholtz``: periods from the first slip to the start of the final unbroken run of
@@ -94,6 +95,8 @@ class FeatureConfig:
         steady period: 0.03 (physics.md §6).
     helmholtz_min_periods : Helmholtz is established after this many such intervals: 5.
     pre_helmholtz_cap : pre-Helmholtz durations are capped here, periods: 25.
+    remove_mains_hum : subtract a 50 or 60 Hz hum line where one stands out
+        (:func:`mains_hum`): True. Simulations, which carry none, skip the fit.
     """
 
     bandwidth_harmonics: float = 20.0
@@ -109,6 +112,7 @@ class FeatureConfig:
     helmholtz_tolerance: float = 0.03
     helmholtz_min_periods: int = 5
     pre_helmholtz_cap: float = 25.0
+    remove_mains_hum: bool = True
 
 
 @dataclass(frozen=True)
@@ -174,6 +178,55 @@ def _noise_sigma(x: np.ndarray, max_samples: int = 4096) -> float:
     d2 = x[2:] - 2.0 * x[1:-1] + x[:-2]
     sub = d2[::step]
     return 1.4826 * float(np.median(np.abs(sub - np.median(sub)))) / math.sqrt(6.0)
+
+
+#: Mains frequencies (Hz) whose hum the features remove where it stands out of the record.
+MAINS_HZ = (50.0, 60.0)
+#: A mains line stands out where its amplitude is this many times the RMS of the amplitudes
+#: fitted at the reference frequencies beside it (a sharp line, not broadband content).
+MAINS_LINE_RATIO = 4.0
+#: The reference frequencies: the mains frequency plus these offsets, Hz (outside the Hann
+#: window's main lobe over a steady part of 0.15 s or more).
+MAINS_REFERENCE_OFFSETS_HZ = (-25.0, -20.0, 20.0, 25.0)
+
+
+def mains_hum(x: np.ndarray, sample_rate_hz: float, f0_hz: float) -> np.ndarray:
+    """The mains hum in ``x`` (same length), zero where none stands out.
+
+    Mains hum is phase-stable, so a sinusoid at 50 or 60 Hz fitted on the record's second half
+    (weighted least squares, Hann window, DC free), where a string in steady motion has nothing
+    below f0, holds for the whole record. That includes the build-up before the first slip,
+    whose onset a hum of a few % of the first-slip level shifts by a sizeable part of a period.
+    It counts only where its amplitude is :data:`MAINS_LINE_RATIO` times the RMS of the
+    amplitudes fitted at :data:`MAINS_REFERENCE_OFFSETS_HZ` beside it: the broadband content
+    of an aperiodic or subharmonic steady state has no line, and is left alone. Only the mains
+    fundamental is fitted: its harmonics (100-180 Hz) lie among a string's partials. A mains
+    frequency within 10 Hz of f0 or f0 / 2, or a second half shorter than 3 mains periods, is
+    skipped (a string line at a reference frequency only makes the test stricter).
+    """
+    hum = np.zeros(x.size)
+    i0 = x.size // 2
+    t = np.arange(x.size) / sample_rate_hz
+    tail = x[i0:]
+    w = np.hanning(tail.size)
+    for mains in MAINS_HZ:
+        freqs = np.array([mains, *(mains + d for d in MAINS_REFERENCE_OFFSETS_HZ)])
+        near_string = min(abs(mains - f0_hz), abs(mains - 0.5 * f0_hz)) < 10.0
+        if near_string or tail.size / sample_rate_hz < 3.0 / mains:
+            continue
+        phase = 2.0 * np.pi * freqs[:, None] * t[None, i0:]
+        basis = np.stack([np.ones_like(phase), np.sin(phase), np.cos(phase)], axis=1)
+        flat = basis.reshape(-1, tail.size)
+        weighted = flat * w
+        k = freqs.size
+        gram = (weighted @ flat.T).reshape(k, 3, k, 3)[np.arange(k), :, np.arange(k), :]
+        rhs = (weighted @ tail).reshape(k, 3)
+        coef = np.linalg.solve(gram, rhs[..., None])[..., 0]
+        amplitude = np.hypot(coef[:, 1], coef[:, 2])
+        if amplitude[0] > MAINS_LINE_RATIO * math.sqrt(float(np.mean(amplitude[1:] ** 2))):
+            arg = 2.0 * np.pi * mains * t
+            hum += coef[0, 1] * np.sin(arg) + coef[0, 2] * np.cos(arg)
+    return hum
 
 
 def lowpass_resample(
@@ -292,6 +345,10 @@ def extract_features(
     # white noise keeps the share 2 fc / fs of its power through the low-pass
     sigma = _noise_sigma(x) * math.sqrt(min(1.0, 2.0 * cutoff_hz / sample_rate_hz))
     xf, fs = lowpass_resample(x, sample_rate_hz, cutoff_hz, int(2 * sample_rate_hz / f0_hz))
+    if cfg.remove_mains_hum:
+        hum = mains_hum(xf, fs, f0_hz)
+        # the baseline above took the hum's value at the start with the offset
+        xf = xf - (hum - float(np.mean(hum[: max(1, int(round(cfg.baseline_s * fs)))])))
     x = xf
     period = fs / f0_hz
     w = max(2, int(round(beta * period)))

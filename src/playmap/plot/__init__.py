@@ -237,7 +237,8 @@ def _title(diagram: Diagram, params: Any, dims: tuple[str, ...] = ()) -> str:
             )
         if params.summary:
             fixed.append(params.summary)
-    return text + (": " + ", ".join(fixed) if fixed else "")
+    model = f"\n{params.model}" if params is not None and params.model else ""
+    return text + (": " + ", ".join(fixed) if fixed else "") + model
 
 
 def draw_panel(

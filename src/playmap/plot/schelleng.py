@@ -59,6 +59,8 @@ class StoreParams:
         The frequency R is taken at (the string's ``q_ref_hz``), Hz.
     v0_m_s
         The hyperbolic curve's velocity scale, m/s; None for the other laws (classic lines).
+    model
+        The string preset, friction law and enabled effects in a few words (titles).
     note
         Why values are missing, for the figure.
     """
@@ -72,6 +74,7 @@ class StoreParams:
     bridge_resistance_kg_s: float | None = None
     reference_hz: float | None = None
     v0_m_s: float | None = None
+    model: str = ""
     note: str = ""
 
     @property
@@ -192,6 +195,16 @@ def store_params(ds: xr.Dataset) -> StoreParams:
         bridge_resistance_kg_s=bridge_resistance_kg_s(z0, loss_ref, sim.string.bridge_loss_share),
         reference_hz=f_ref,
         v0_m_s=sim.friction.v0_m_s if sim.friction.law == "hyperbolic" else None,
+        model=model_label(sim),
+    )
+
+
+def model_label(sim: Any) -> str:
+    """The model in a few words, for titles: string preset, friction law, enabled effects
+    (``cello_d, hyperbolic friction, + torsion``)."""
+    effects = sim.effects.enabled_names()
+    return f"{sim.string.preset}, {sim.friction.law} friction" + (
+        ", + " + " + ".join(effects) if effects else ""
     )
 
 
