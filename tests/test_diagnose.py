@@ -118,12 +118,12 @@ def test_mains_hum_does_not_move_the_onset_of_a_slow_build_up(mains_hz):
     ref = extract_features(x, FS_HZ, F0_HZ, BETA, 1.0)
     assert ref.regime == 1 and math.isfinite(ref.first_slip_periods)
     t = np.arange(x.size) / FS_HZ
-    keep = FeatureConfig(remove_mains_hum=False)
+    remove = FeatureConfig(remove_mains_hum=True)
     shifts = []
     for phase in np.linspace(0.0, 2.0 * np.pi, 6, endpoint=False):
         hum = 0.03 * 0.9 * np.sin(2 * np.pi * mains_hz * t + phase)
-        kept = extract_features(x + hum, FS_HZ, F0_HZ, BETA, 1.0, keep)
-        removed = extract_features(x + hum, FS_HZ, F0_HZ, BETA, 1.0)
+        kept = extract_features(x + hum, FS_HZ, F0_HZ, BETA, 1.0)  # the default keeps it
+        removed = extract_features(x + hum, FS_HZ, F0_HZ, BETA, 1.0, remove)
         shifts.append([kept.first_slip_periods, removed.first_slip_periods])
     kept_shift, removed_shift = np.max(np.abs(np.array(shifts) - ref.first_slip_periods), axis=0)
     assert kept_shift > 0.1
@@ -519,6 +519,7 @@ def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch
         # the recordings are at 8 kHz: a roll-off above 4 kHz was never recorded
         ("cutoff_hz = 1e6", r"cutoff_hz must lie between f0 \(146.8 Hz\) and half .* \(4000 Hz\)"),
         ("cutoff_hz = 100.0", "cutoff_hz must lie between"),
+        ('mains_hum = "yes"', "mains_hum must be true or false"),
         (None, "must be a table"),
     ],
 )
@@ -540,6 +541,33 @@ def test_a_bad_sensor_table_is_refused_before_any_simulation(tmp_path, monkeypat
     with pytest.raises(InputError, match=rf"instrument\.toml: \[sensor\] {rule}"):
         diagnose(folder, tmp_path / "r.json", workers=0)
     assert not (tmp_path / "r.json").exists()
+
+
+def test_a_session_may_say_its_recordings_carry_mains_hum(tmp_path, monkeypatch):
+    """``[sensor] mains_hum = true`` alone (no roll-off declared) is accepted, and turns the
+    hum removal on for the recordings' features."""
+    import playmap.diagnose as diag
+    import playmap.diagnose.calibrate as cal
+    from playmap.diagnose import diagnose
+
+    folder = _two_runs(tmp_path)
+    toml = folder / "instrument.toml"
+    toml.write_text(toml.read_text() + "\n[sensor]\nmains_hum = true\n")
+    seen = []
+    real = diag.extract_features
+
+    def spy(*args, **kwargs):
+        seen.append(args[-1].remove_mains_hum)
+        return real(*args, **kwargs)
+
+    def boom(*args, **kwargs):
+        raise AssertionError("simulated before validating the session")
+
+    monkeypatch.setattr(diag, "extract_features", spy)
+    monkeypatch.setattr(cal, "simulate_features", boom)
+    with pytest.raises(AssertionError, match="simulated before validating"):
+        diagnose(folder, tmp_path / "r.json", workers=0)
+    assert seen == [True, True]
 
 
 def test_declared_losses_set_the_nominal_model_and_bad_ones_are_refused_first(

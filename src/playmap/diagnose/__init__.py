@@ -290,7 +290,7 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     where = str(Path(session.path) / INSTRUMENT)
     if not isinstance(table, dict):
         raise InputError(where, "[sensor] must be a table (cutoff_hz, order)")
-    if rcfg.sensor_cutoff_hz is not None or not table:
+    if rcfg.sensor_cutoff_hz is not None or not set(table) - {MAINS_KEY}:
         return rcfg
     cutoff = table.get("cutoff_hz")
     order = table.get("order", 2)
@@ -309,6 +309,27 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     if isinstance(order, bool) or not isinstance(order, int) or not 1 <= order <= 8:
         raise InputError(where, "[sensor] order must be an integer from 1 to 8")
     return dataclasses.replace(rcfg, sensor_cutoff_hz=float(cutoff), sensor_order=order)
+
+
+#: The ``[sensor]`` key of ``instrument.toml`` that says the recordings carry mains hum.
+MAINS_KEY = "mains_hum"
+
+
+def _with_mains_hum(fcfg: FeatureConfig, session: Any) -> FeatureConfig:
+    """``fcfg`` removing a mains hum line from the recordings where ``instrument.toml`` says
+    ``[sensor] mains_hum = true`` (off by default: docs/design/residual-metric.md,
+    "Features"). Refuses a value that is not a boolean, naming the file and key."""
+    import dataclasses
+
+    value = session.instrument.get("sensor", {}).get(MAINS_KEY)
+    if value is None:
+        return fcfg
+    if not isinstance(value, bool):
+        raise InputError(
+            str(Path(session.path) / INSTRUMENT),
+            f"[sensor] {MAINS_KEY} must be true or false, got {value!r}",
+        )
+    return dataclasses.replace(fcfg, remove_mains_hum=value)
 
 
 #: ``[string]`` keys of ``instrument.toml`` that set the nominal model's losses. They are not
@@ -424,6 +445,7 @@ def diagnose(
     # refuses a bad session before any work
     session = read_session(session_path, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
     rcfg = _with_known_sensor(rcfg, session)
+    fcfg = _with_mains_hum(fcfg, session)
     string = _nominal_string(session)
     report_path = Path(report_path)
     check_output_paths(report_path, out_config, _session_files(session))

@@ -10,8 +10,9 @@ same way on the recorded and on the simulated bridge force:
   both signals (so an unknown sensor roll-off above that band barely matters);
 - ``first_slip_time``: nominal periods from the onset of the bridge force (its first 10 %
   rise towards the first-slip level) to the first slip; onset-aligned, so pre-roll and
-  trigger delays drop out; a mains hum line, which would move the onset of a slow rise, is
-  fitted on the steady part and removed first where one stands out (:func:`mains_hum`);
+  trigger delays drop out; where the session says its recordings carry mains hum, which
+  moves the onset of a slow rise, a hum line is fitted on the steady part and removed first
+  where one stands out (:func:`mains_hum`);
 - ``first_slip_level``: the bridge-force peak before the first slip over the run's own
   steady slip drop (gain-free; physically ``mu_s F_b`` over ``2 Z0 v_b / beta``);
 - ``pre_helmholtz``: periods from the first slip to the start of the final unbroken run of
@@ -96,7 +97,9 @@ class FeatureConfig:
     helmholtz_min_periods : Helmholtz is established after this many such intervals: 5.
     pre_helmholtz_cap : pre-Helmholtz durations are capped here, periods: 25.
     remove_mains_hum : subtract a 50 or 60 Hz hum line where one stands out
-        (:func:`mains_hum`): True. Simulations, which carry none, skip the fit.
+        (:func:`mains_hum`): False (``instrument.toml`` ``[sensor] mains_hum = true`` turns it
+        on for a session; docs/design/residual-metric.md, "Features"). Simulations, which carry
+        none, never fit it.
     """
 
     bandwidth_harmonics: float = 20.0
@@ -112,7 +115,7 @@ class FeatureConfig:
     helmholtz_tolerance: float = 0.03
     helmholtz_min_periods: int = 5
     pre_helmholtz_cap: float = 25.0
-    remove_mains_hum: bool = True
+    remove_mains_hum: bool = False
 
 
 @dataclass(frozen=True)
