@@ -289,7 +289,7 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     table = session.instrument.get("sensor", {})
     where = str(Path(session.path) / INSTRUMENT)
     if not isinstance(table, dict):
-        raise InputError(where, "[sensor] must be a table (cutoff_hz, order)")
+        raise InputError(where, "[sensor] must be a table (cutoff_hz, order, mains_hum)")
     if rcfg.sensor_cutoff_hz is not None or not set(table) - {MAINS_KEY}:
         return rcfg
     cutoff = table.get("cutoff_hz")
@@ -315,21 +315,26 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
 MAINS_KEY = "mains_hum"
 
 
+def _declared_bool(session: Any, section: str, key: str) -> bool | None:
+    """``instrument.toml``'s ``[section] key`` where it is given (the section a table, as
+    checked before). Refuses a value that is not a boolean, naming the file and key."""
+    value = session.instrument.get(section, {}).get(key)
+    if value is not None and not isinstance(value, bool):
+        raise InputError(
+            str(Path(session.path) / INSTRUMENT),
+            f"[{section}] {key} must be true or false, got {value!r}",
+        )
+    return value
+
+
 def _with_mains_hum(fcfg: FeatureConfig, session: Any) -> FeatureConfig:
     """``fcfg`` removing a mains hum line from the recordings where ``instrument.toml`` says
     ``[sensor] mains_hum = true`` (off by default: docs/design/residual-metric.md,
-    "Features"). Refuses a value that is not a boolean, naming the file and key."""
+    "Features")."""
     import dataclasses
 
-    value = session.instrument.get("sensor", {}).get(MAINS_KEY)
-    if value is None:
-        return fcfg
-    if not isinstance(value, bool):
-        raise InputError(
-            str(Path(session.path) / INSTRUMENT),
-            f"[sensor] {MAINS_KEY} must be true or false, got {value!r}",
-        )
-    return dataclasses.replace(fcfg, remove_mains_hum=value)
+    value = _declared_bool(session, "sensor", MAINS_KEY)
+    return fcfg if value is None else dataclasses.replace(fcfg, remove_mains_hum=value)
 
 
 #: ``[string]`` keys of ``instrument.toml`` that set the nominal model's losses. They are not
@@ -352,10 +357,8 @@ def _nominal_string(session: Any) -> dict[str, float | bool]:
         "f0_hz": float(session.f0_hz),
         "z0_kg_s": float(session.z0_kg_s),
     }
-    rigid = table.get(RIGID_KEY)
+    rigid = _declared_bool(session, "string", RIGID_KEY)
     if rigid is not None:
-        if not isinstance(rigid, bool):
-            raise InputError(where, f"[string] {RIGID_KEY} must be true or false, got {rigid!r}")
         string[RIGID_KEY] = rigid
     for key in LOSS_KEYS:
         value = table.get(key)
@@ -500,12 +503,10 @@ def diagnose(
             nominal, gestures, measured, session.f0_hz, features=fcfg, residual=rcfg, client=client
         )
         # 2-3. simulate with the base model and calibrate it
-        fitted = "friction mu_s, mu_d, v0" + (
-            " and the ends' yield and loss split" if ev.base.string.rigid_at_dc else ""
-        )
+        space = base_space(ev.base)
+        fitted = ", ".join(p.name for p in space.params)
         say(f"[3/7] calibrating the base model ({fitted}) at {fs_model:g} Hz")
         cal_iter = max(2, int(round(10 * budget)))
-        space = base_space(ev.base)
         # at most: the nominal model, the mu_s grid and every generation of the evolution
         cal_models = 1 + CALIBRATION_GRID_POINTS + popsize * len(space.params) * (cal_iter + 1)
         with _stage_bar(show, "calibrate", n * cal_models, "simulations", ev):
