@@ -13,9 +13,13 @@ from playmap.io.session import read_session
 SESSION = Path(__file__).resolve().parent / "data" / "elsewhere"
 
 
-def _truth() -> dict[str, str]:
+def _rows() -> dict[str, dict[str, str]]:
     with open(SESSION / "runs.csv", newline="", encoding="utf-8") as f:
-        return {row["run_id"]: row["truth"] for row in csv.DictReader(f)}
+        return {row["run_id"]: row for row in csv.DictReader(f)}
+
+
+def _truth() -> dict[str, str]:
+    return {run_id: row["truth"] for run_id, row in _rows().items()}
 
 
 @pytest.mark.parametrize("run_id", sorted(_truth()))
@@ -33,3 +37,6 @@ def test_recordings_made_elsewhere_get_their_generators_label(run_id: str) -> No
     )
     assert c.regime.name == _truth()[run_id]
     assert abs(c.f0_estimated_hz / session.f0_hz - 1.0) < 0.01  # periodic at f0, not below
+    periods = _rows()[run_id]["truth_pre_helmholtz_periods"]
+    if periods:  # Guettler's measure, within a period of the generator's own count
+        assert abs(c.pre_helmholtz_periods - float(periods)) < 1.0

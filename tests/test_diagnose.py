@@ -942,6 +942,8 @@ def test_diagnose_names_the_hidden_effect(diagnoses, effect):
     assert data["error_before"] < data["error_nominal"]
     expected = effect
     assert data["best_effect"] == expected, data["decision"]
+    # the machine's Q is not in instrument.toml: a loss-like verdict says it rests on the default
+    assert bool(data["caveats"]) == (expected in ("torsion", "bow_hair_compliance"))
     if expected == "none":
         assert data["error_after"] == data["error_before"]
         assert data["effect_params"] == {}
@@ -1186,6 +1188,28 @@ def test_the_summary_flags_edge_fits_and_components_the_effect_made_worse():
     assert "Made worse by the chosen effect: regime (0.250 → 0.750, weight 0" in text
     quiet = _summary_report(worsened=[], candidates=[]).summary_markdown()
     assert "Made worse" not in quiet and "edge of its search range" not in quiet
+
+
+@pytest.mark.parametrize(
+    ("best", "declared", "warned"),
+    [
+        ("torsion", [], True),
+        ("bow_hair_compliance", ["rigid_at_dc"], True),
+        ("torsion", ["q_first", "q_ref"], False),  # a measured Q: nothing to warn of
+        ("thermal", [], False),  # does not delay the first slip as a loss does
+        ("none", [], False),
+    ],
+)
+def test_a_loss_like_verdict_on_undeclared_losses_carries_a_caveat(best, declared, warned):
+    losses = {"q_first": 500.0, "q_ref": 120.0, "q_ref_hz": 2000.0, "rigid_at_dc": False}
+    losses["from_instrument_toml"] = declared
+    report = _summary_report(best_effect=best, settings={"nominal_losses": losses})
+    caveats = report.as_dict()["caveats"]
+    assert bool(caveats) is warned
+    text = report.summary_markdown()
+    assert ("**caveat:**" in text) is warned
+    if warned:
+        assert "default 500" in caveats[0] and best in caveats[0] and "q_first" in caveats[0]
 
 
 def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):

@@ -135,8 +135,14 @@ class Report:
                 "settings": self.settings,
                 "session": self.session,
                 "files": self.paths,
+                "caveats": self.caveats,
             }
         )
+
+    @property
+    def caveats(self) -> list[str]:
+        """Warnings about what the verdict rests on (:func:`loss_caveats`)."""
+        return loss_caveats(self.best_effect, self.settings.get("nominal_losses") or {})
 
     def summary_markdown(self) -> str:
         """A short human-readable summary (Markdown)."""
@@ -156,6 +162,7 @@ class Report:
             f"- error after: {self.error_after:.4f}",
             _floor_line(self.noise.get("takes_floor")),
             f"- decision: {self.decision}",
+            *(f"- **caveat:** {c}" for c in self.caveats),
             "",
             "Calibrated base: "
             + ", ".join(f"{k} = {_fmt(v)}" for k, v in self.calibrated_params.items()),
@@ -264,6 +271,29 @@ class Report:
             lines += ["## Figures", ""] + [f"![{Path(p).stem}]({Path(p).name})" for p in figs]
             lines.append("")
         return "\n".join(lines)
+
+
+#: Effects that, like a lossier string, add a loss or compliance at the bow and so delay the
+#: first slip: with the string's Q not declared they can stand in for it
+#: (docs/design/residual-metric.md, "A third independent simulator").
+LOSS_LIKE_EFFECTS = ("torsion", "bow_hair_compliance")
+
+
+def loss_caveats(best_effect: str, nominal_losses: dict[str, Any]) -> list[str]:
+    """What a verdict rests on that the session did not say: a loss-like effect named where
+    the string's Q at f0 (``q_first``) came from the model's default, not ``instrument.toml``.
+    """
+    declared = nominal_losses.get("from_instrument_toml") or []
+    if best_effect not in LOSS_LIKE_EFFECTS or "q_first" in declared:
+        return []
+    q = nominal_losses.get("q_first")
+    return [
+        f"the string's losses were not declared, so the base model's Q at f0 is the default "
+        f"{_fmt(q)}. A lossier string delays the first slip as {best_effect} does, and the "
+        "losses are not fitted; on an independent simulator's string of Q 90 the control "
+        "session was named an effect like this one. Declare q_first (and q_ref, q_ref_hz) "
+        "under [string] in instrument.toml, from a measured decay, to tell the two apart."
+    ]
 
 
 def _floor_line(floor: dict[str, Any] | None) -> str:
