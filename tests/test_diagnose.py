@@ -1210,6 +1210,8 @@ def test_a_loss_like_verdict_on_undeclared_losses_carries_a_caveat(best, declare
     assert ("**caveat:**" in text) is warned
     if warned:
         assert "default 500" in caveats[0] and best in caveats[0] and "q_first" in caveats[0]
+    # a report that does not say where its losses came from warns of nothing it cannot know
+    assert _summary_report(best_effect=best).caveats == []
 
 
 def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):

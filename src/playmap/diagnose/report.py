@@ -284,9 +284,9 @@ def loss_caveats(best_effect: str, nominal_losses: dict[str, Any]) -> list[str]:
     the string's Q at f0 (``q_first``) came from the model's default, not ``instrument.toml``.
     """
     declared = nominal_losses.get("from_instrument_toml") or []
-    if best_effect not in LOSS_LIKE_EFFECTS or "q_first" in declared:
-        return []
     q = nominal_losses.get("q_first")
+    if best_effect not in LOSS_LIKE_EFFECTS or q is None or "q_first" in declared:
+        return []
     return [
         f"the string's losses were not declared, so the base model's Q at f0 is the default "
         f"{_fmt(q)}. A lossier string delays the first slip as {best_effect} does, and the "
