@@ -11,6 +11,7 @@ expected from noise and sensitive dependence, and writes the report (:mod:`.repo
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import sys
 import time
@@ -216,8 +217,6 @@ def _model_of_runs(
     """The nominal model at ``fs_model``, once every run's gesture is known to build into it:
     a gesture the model cannot simulate (longer than it allows, a bow position it cannot
     resolve) is refused before any work, naming the run, not scored as a failed run later."""
-    import dataclasses
-
     from playmap.config import SimConfig, build
 
     manifest = str(session.path / MANIFEST)
@@ -282,10 +281,6 @@ def _with_known_sensor(rcfg: ResidualConfig, session: Any) -> ResidualConfig:
     """``rcfg`` with the sensor of ``instrument.toml``'s ``[sensor]`` table, if it has one:
     ``cutoff_hz`` (the -3 dB frequency of the sensor's roll-off, Hz) and ``order`` (of a
     Butterworth low-pass, default 2). A residual config that names a sensor wins."""
-    import dataclasses
-
-    from playmap.errors import InputError
-
     table = session.instrument.get("sensor", {})
     where = str(Path(session.path) / INSTRUMENT)
     if not isinstance(table, dict):
@@ -331,8 +326,6 @@ def _with_mains_hum(fcfg: FeatureConfig, session: Any) -> FeatureConfig:
     """``fcfg`` removing a mains hum line from the recordings where ``instrument.toml`` says
     ``[sensor] mains_hum = true`` (off by default: docs/design/residual-metric.md,
     "Features")."""
-    import dataclasses
-
     value = _declared_bool(session, "sensor", MAINS_KEY)
     return fcfg if value is None else dataclasses.replace(fcfg, remove_mains_hum=value)
 
@@ -349,7 +342,6 @@ def _nominal_string(session: Any) -> dict[str, float | bool]:
     (and ``rigid_at_dc``) where ``instrument.toml`` gives them (else the model's defaults).
     Refuses a bad value naming the file and key."""
     from playmap.config import SimConfig, build
-    from playmap.errors import InputError
 
     table = session.instrument.get("string", {})  # a table: read_session checked it
     where = str(Path(session.path) / INSTRUMENT)
