@@ -254,7 +254,7 @@ def test_an_acceleration_with_a_step_start_is_refused() -> None:
                 "effects.bow_hair_compliance.enabled=true",
                 "effects.bow_hair_compliance.mass_kg=1e-5",
             ],
-            r"mass_kg: too light .* >= 0.000131 kg",
+            r"mass_kg: too light .* >= 0.000156 kg",
         ),
     ],
 )

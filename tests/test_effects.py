@@ -286,6 +286,35 @@ def test_hair_compliance_with_mass_contact_moves_at_the_hair_velocity():
     np.testing.assert_allclose(rel_next, rate, rtol=1e-6, atol=1e-9)
 
 
+@pytest.mark.parametrize("damping_kg_s", [0.3, 0.7])
+def test_a_hair_mass_at_its_stability_floor_does_not_chatter(damping_kg_s):
+    """The explicit hair-velocity update sees the string's impedance as damping while the
+    string sticks (``r + 2 Z0``), so the lightest mass allowed is ``(r + 2 Z0) dt``: there the
+    run is the massless hair's regime and its bow-point velocity is smooth. A mass that the
+    spring-dashpot's own limit (``r dt``) would allow made the velocity flip sign every
+    sample (second difference twice the first), and is refused."""
+    from playmap.classify.regimes import classify_run
+    from playmap.config import lightest_hair_mass_kg
+    from playmap.errors import InputError
+
+    hair = "effects.bow_hair_compliance"
+    common = (
+        "gesture.force_n=1.0",
+        "gesture.duration_s=0.3",
+        f"{hair}.enabled=true",
+        f"{hair}.damping_kg_s={damping_kg_s}",
+    )
+    floor = lightest_hair_mass_kg(4.83e4, damping_kg_s, 0.55, FS)
+    assert floor == pytest.approx((damping_kg_s + 1.1) / FS)
+    heavy = simulate(cello_d(*common, f"{hair}.mass_kg={floor}"))
+    massless = simulate(cello_d(*common))
+    v = heavy.bow_velocity_m_s
+    assert np.sqrt(np.mean(np.diff(v, 2) ** 2)) < 1.5 * np.sqrt(np.mean(np.diff(v) ** 2))
+    assert classify_run(heavy).regime == classify_run(massless).regime
+    with pytest.raises(InputError, match="mass_kg: too light"):
+        cello_d(*common, f"{hair}.mass_kg={1.2 * damping_kg_s / FS}")
+
+
 # ---- thermal effect on a curve law -------------------------------------------------------
 @pytest.mark.parametrize("law", ["hyperbolic", "exponential"])
 def test_thermal_effect_changes_the_waveform_and_opens_a_friction_loop(law):

@@ -88,6 +88,22 @@ MAX_HAIR_RELAXATION = 10.0
 MIN_TORSION_NUT_SAMPLES = 3.0
 
 
+def lightest_hair_mass_kg(
+    stiffness_n_m: float, damping_kg_s: float, z0_kg_s: float, sample_rate_hz: float
+) -> float:
+    """Lightest bow-hair mass, kg, that the explicit mass update runs stably (with a factor 2).
+
+    The hair velocity is advanced explicitly by ``dt (-f - k x - r v) / m``. While the string
+    sticks, the friction force ``f`` follows the hair velocity through the string's impedance
+    at the bow, at most ``2 Z0`` (two half-strings; torsion lowers it), so the damping the
+    update sees is ``r + 2 Z0``: stable for ``(r + 2 Z0) dt / m < 2`` and ``k dt^2 / m < 4``.
+    The spring-dashpot's own limit (``r dt / m < 2``) let a 0.7 kg/s, 8 mg hair chatter at
+    88.2 kHz: the bow-point velocity flipped sign every sample, and the run read raucous.
+    """
+    dt = 1.0 / sample_rate_hz
+    return max((damping_kg_s + 2.0 * z0_kg_s) * dt, 0.5 * stiffness_n_m * dt * dt)
+
+
 def _require(ok: bool, key: str, rule: str) -> None:
     if not ok:
         raise InputError(key, rule)
@@ -746,8 +762,9 @@ class SimConfig:
                 "or the sample rate",
             )
         if hair.enabled and hair.mass_kg > 0:
-            dt = 1.0 / fs  # the explicit mass update is stable for r dt / m < 2, k dt^2 / m < 4
-            lightest = max(hair.damping_kg_s * dt, 0.5 * hair.stiffness_n_m * dt * dt)
+            lightest = lightest_hair_mass_kg(
+                hair.stiffness_n_m, hair.damping_kg_s, self.string.impedance_kg_s, fs
+            )
             _require(
                 hair.mass_kg >= lightest,
                 "effects.bow_hair_compliance.mass_kg",
