@@ -131,3 +131,33 @@ def test_rejects_duplicate_axes_and_empty() -> None:
 def test_samples_per_cell_uses_largest_swept_duration() -> None:
     g = make_grid(**{"gesture.duration_s": {"values": [0.1, 0.3]}})
     assert g.samples_per_cell() == math.ceil(0.3 * g.base.simulation.sample_rate_hz)
+
+
+def test_cells_of_a_batch_equal_cell_by_cell_and_refuse_the_same_cells() -> None:
+    # beta = 0.02 at fs = 8 kHz is refused whichever axis comes last: as the last axis's
+    # value (the cell's own replace) and inside the shared prefix (beta, fs) of a 3-D grid
+    two = make_grid(
+        beta={"values": [0.02, 0.2]},
+        **{"simulation.sample_rate_hz": {"values": [8000.0, 44100.0]}},
+    )
+    three = make_grid(
+        beta={"values": [0.02, 0.2]},
+        **{"simulation.sample_rate_hz": {"values": [8000.0, 44100.0]}},
+        force={"values": [0.1, 0.5, 1.0]},
+    )
+    for g in (two, three):
+        flats = [g.size - 1, *range(g.size - 1)]  # out of order, then C order
+        got = list(g.cells(flats))
+        assert len(got) == len(flats)
+        refused = 0
+        for flat, item in zip(flats, got, strict=True):
+            try:
+                expected = g.cell(flat)
+            except InputError as exc:
+                refused += 1
+                assert isinstance(item, InputError) and str(item) == str(exc)
+            else:
+                assert item == expected
+        assert refused == (1 if g is two else 3)
+    with pytest.raises(IndexError):
+        list(two.cells([0, two.size]))

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -94,7 +94,11 @@ class SweepGrid:
         """Index tuple of the cell with C-order number ``flat``."""
         if not 0 <= flat < self.size:
             raise IndexError(f"cell {flat} outside a grid of {self.size} cells")
-        return tuple(int(i) for i in np.unravel_index(flat, self.shape))
+        index = []
+        for n in reversed(self.shape):  # np.unravel_index's C order, without its overhead
+            flat, i = divmod(int(flat), n)
+            index.append(i)
+        return tuple(reversed(index))
 
     def ravel(self, index: tuple[int, ...]) -> int:
         """C-order number of the cell at ``index``."""
@@ -112,6 +116,34 @@ class SweepGrid:
         """The cell with C-order number ``flat``."""
         index = self.unravel(flat)
         return Cell(index=index, flat=flat, config=self.config_at(index))
+
+    def cells(self, flats: Iterable[int]) -> Iterator[Cell | InputError]:
+        """The cell of each of ``flats``, in order, or the :class:`InputError` that refuses its
+        config: the same as :meth:`cell` for each, but consecutive cells that share every axis
+        value but the last (C order: a batch's neighbours) share the config built up to that
+        axis, so a cell costs one ``replace_path``, not one per axis."""
+        prefix_index: tuple[int, ...] | None = None
+        prefix: SimConfig | InputError = self.base
+        last = self.axes[-1]
+        for flat in flats:
+            index = self.unravel(flat)
+            if index[:-1] != prefix_index:
+                prefix_index = index[:-1]
+                try:
+                    prefix = self.base
+                    for axis, i in zip(self.axes[:-1], prefix_index, strict=True):
+                        prefix = prefix.replace_path(axis.path, axis.values[i])
+                except InputError as exc:
+                    prefix = exc
+            if isinstance(prefix, InputError):
+                yield prefix
+                continue
+            try:
+                config = prefix.replace_path(last.path, last.values[index[-1]])
+            except InputError as exc:
+                yield exc
+            else:
+                yield Cell(index=index, flat=flat, config=config)
 
     def __iter__(self) -> Iterator[Cell]:
         for flat, index in enumerate(itertools.product(*(range(n) for n in self.shape))):

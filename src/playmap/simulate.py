@@ -147,11 +147,14 @@ def kernel_arguments(
     """
     n = inputs.bow_speed_m_s.shape[0]
     size = inputs.buffer_size
+    # in bridge-only mode nothing reads v, f or the stick state (the base loop leaves them
+    # alone, the others write them), so they are not zeroed: three fills of n samples a cell
+    unread = np.empty if inputs.ints[RECORD_SLOT] == RECORD_MODES["bridge"] else np.zeros
     out = {
         "bridge": np.zeros(n),
-        "v": np.zeros(n),
-        "f": np.zeros(n),
-        "stuck": np.zeros(n, dtype=np.int8),
+        "v": unread(n),
+        "f": unread(n),
+        "stuck": unread(n, dtype=np.int8),
         "temp": np.zeros(n if inputs.ints[5] else 0),
         "hair": np.zeros(n if inputs.ints[11] else 0),
     }

@@ -110,12 +110,11 @@ def run_batch(batch: Batch) -> BatchResult:
     n = len(batch.flats)
     values = schema.empty_results(n)
     messages: dict[int, str] = {}
-    for i, flat in enumerate(batch.flats.tolist()):
-        try:
-            cell = batch.grid.cell(flat)
-        except InputError as exc:
+    flats = batch.flats.tolist()
+    for i, (flat, cell) in enumerate(zip(flats, batch.grid.cells(flats), strict=True)):
+        if isinstance(cell, InputError):
             values[schema.FAILURE][i] = schema.Failure.invalid_config
-            messages[flat] = str(exc)
+            messages[flat] = str(cell)
         else:
             try:
                 result = batch.cell_fn(cell)

@@ -479,7 +479,10 @@ def _classify_bridge(
         det.slip_s, x.size / sample_rate_hz, f0_hz, cfg, relative=det.relative
     )
     if judged.steady.any() and math.isfinite(helmholtz_drop):
-        drop_ratio = float(np.median(det.drop[judged.steady])) / helmholtz_drop
+        from playmap.classify.drop_filter import median_inplace  # np.median's value
+
+        # the detector keeps no NaN drop; the mask's copy may be reordered
+        drop_ratio = float(median_inplace(det.drop[judged.steady])) / helmholtz_drop
     else:
         drop_ratio = math.nan
     judged, periodicity = _judged_periodicity(judged, det.drop_signal, sample_rate_hz, cfg)
