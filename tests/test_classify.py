@@ -196,6 +196,28 @@ def test_one_slip_every_two_periods_is_subharmonic() -> None:
     assert c.slips_per_period == pytest.approx(0.5)
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test_one_jittered_slip_a_period_is_never_a_two_period_pattern(seed: int) -> None:
+    # slip times jittered by 2.5 % of a period (rms), nothing repeating every two periods:
+    # a repeat over two periods moves by as much as one over one, so it must be held to the
+    # same precision (a recording from elsewhere read 2 slips every 2 periods, subharmonic)
+    rng = np.random.default_rng(seed)
+    slips = helmholtz_slips(0.01) + 0.025 / F0_HZ * rng.standard_normal(helmholtz_slips(0.01).size)
+    c = judge(sawtooth(np.sort(slips), np.full(slips.size, DROP_N)))
+    assert c.regime in (Regime.helmholtz, Regime.raucous)
+    assert c.regime is not Regime.subharmonic
+
+
+def test_slip_intervals_alternating_every_other_period_are_subharmonic() -> None:
+    # a real two-period pattern (intervals 0.9 T and 1.1 T in turn) is still found
+    intervals = np.tile([0.9, 1.1], 40) / F0_HZ
+    slips = 0.01 + np.concatenate([[0.0], np.cumsum(intervals)])
+    slips = slips[slips < 0.49]
+    c = judge(sawtooth(slips, np.full(slips.size, DROP_N)))
+    assert c.regime is Regime.subharmonic
+    assert c.slips_per_period == pytest.approx(1.0)
+
+
 @pytest.mark.parametrize("kind", ["flat", "noise", "dc_and_hum"])
 def test_no_oscillation_is_no_stick_slip(kind: str) -> None:
     rng = np.random.default_rng(3)

@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from playmap.classify import ClassifierConfig
+from playmap.classify.pattern_kernels import EXPLAINED_FRACTION
 from playmap.classify.slips import detect_drops, range_max
 
 # ---------------------------------------------------------------------------------------------
@@ -74,9 +75,25 @@ def ref_find_pattern(t: np.ndarray, f0_hz: float, c: ClassifierConfig) -> tuple[
         if abs(med / (p * period_nom_s) - 1.0) > c.f0_search_tolerance:
             continue
         fit = np.abs(rep - med) <= c.period_tolerance * med
-        if fit.mean() >= c.pattern_fraction:
-            return m, p, med / p
+        if fit.mean() < c.pattern_fraction:
+            continue
+        g = math.gcd(m, p)
+        if g > 1 and t.size - m - 1 >= 2 and t.size >= 2 * m:
+            # the reduced pattern, jittered, unless the longer one's extra positions explain
+            # most of the timing residual that the reduced one leaves
+            reduced, full = ref_timing_residual(t, m // g), ref_timing_residual(t, m)
+            if reduced <= 0.0 or reduced - full < EXPLAINED_FRACTION * reduced:
+                continue
+        return m, p, med / p
     return 0, 0, math.nan
+
+
+def ref_timing_residual(t: np.ndarray, m: int) -> float:
+    """Least squares of t[i] = P (i // m) + c[i % m]."""
+    i = np.arange(t.size)
+    design = np.column_stack([i // m] + [(i % m == r).astype(float) for r in range(m)])
+    coef, *_ = np.linalg.lstsq(design, t - t[0], rcond=None)
+    return float(np.sum((t - t[0] - design @ coef) ** 2))
 
 
 def ref_correlation(x: np.ndarray, lag: int, length: int) -> float:
@@ -179,6 +196,8 @@ def test_pattern_search_matches_numpy(seed: int) -> None:
         np.arange(20) * 2.0 / f0,  # one slip every two periods
         np.sort(rng.uniform(0.0, 0.1, 35)),  # aperiodic
         np.arange(40) / f0 + rng.normal(scale=0.03 / f0, size=40),  # jittered
+        np.arange(12) / f0 + rng.normal(scale=0.025 / f0, size=12),  # jittered, a short window
+        np.concatenate([[0.0], np.cumsum(np.tile([0.9, 1.1], 8))]) / f0,  # two-period intervals
         np.arange(3) / f0,
         np.empty(0),
     ]

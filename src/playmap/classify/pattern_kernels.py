@@ -162,6 +162,76 @@ def slip_pattern(
         fits = 0
         for i in range(k):
             fits += abs(rep[i] - med) <= period_tolerance * med
-        if fits / k >= pattern_fraction:
-            return m, p, med / p
+        if fits / k < pattern_fraction:
+            continue
+        g = _gcd(m, p)
+        if g > 1 and _jitter_only(t, m, m // g):
+            continue
+        return m, p, med / p
     return 0, 0, np.nan
+
+
+@njit(cache=True, nogil=True)
+def _gcd(a: int, b: int) -> int:
+    while b:
+        a, b = b, a % b
+    return a
+
+
+#: A pattern with a common factor (2 slips in 2 periods) is the reduced one (1 in 1) with
+#: jittered slip times unless its extra positions explain at least this share of the timing
+#: residual that the reduced pattern leaves (:func:`_jitter_only`).
+EXPLAINED_FRACTION = 0.8
+
+
+@njit(cache=True, nogil=True)
+def _timing_residual(t: np.ndarray, m: int) -> float:
+    """Least-squares residual of ``t[i] = P (i // m) + c[i % m]``: slip times of a pattern
+    of m slips a repeat, one repeat length P and a time for each of its m positions (the
+    pooled within-position regression), s^2."""
+    n = t.size
+    sx = np.zeros(m)
+    st = np.zeros(m)
+    count = np.zeros(m)
+    for i in range(n):
+        r = i % m
+        sx[r] += i // m
+        st[r] += t[i] - t[0]
+        count[r] += 1.0
+    sxx = 0.0
+    sxt = 0.0
+    for i in range(n):
+        r = i % m
+        dx = i // m - sx[r] / count[r]
+        sxx += dx * dx
+        sxt += dx * (t[i] - t[0] - st[r] / count[r])
+    slope = sxt / sxx if sxx > 0.0 else 0.0
+    rss = 0.0
+    for i in range(n):
+        r = i % m
+        e = (t[i] - t[0] - st[r] / count[r]) - slope * (i // m - sx[r] / count[r])
+        rss += e * e
+    return rss
+
+
+@njit(cache=True, nogil=True)
+def _jitter_only(t: np.ndarray, m: int, m_reduced: int) -> bool:
+    """Whether a pattern of m slips in p periods with a common factor (2 in 2, 3 in 3, 4 in 2)
+    is only the reduced one (m/g slips in p/g periods) with jittered slip times.
+
+    Jitter moves a repeat's length by the same amount however many periods it spans, while
+    the relative tolerance grows with the span, so a jittered Helmholtz run can fit "2 slips
+    every 2 periods" by chance. The slip times are fitted with each pattern (a repeat length
+    and a time for each position in the repeat; the reduced pattern is the longer one with its
+    g parts alike), and the longer pattern is kept only where its extra positions explain at
+    least :data:`EXPLAINED_FRACTION` of the reduced fit's residual: nearly all of it for a
+    real pattern (intervals of 0.9 and 1.1 periods in turn), about ``(m - m/g) / n`` for
+    jitter. With too few slips to tell (under two repeats and two spare), it is kept."""
+    n = t.size
+    if n - m - 1 < 2 or n < 2 * m:
+        return False
+    reduced = _timing_residual(t, m_reduced)
+    if reduced <= 0.0:
+        return True
+    full = _timing_residual(t, m)
+    return (reduced - full) < EXPLAINED_FRACTION * reduced
