@@ -154,6 +154,16 @@ def test_true_f0_off_nominal_is_estimated_from_the_slips() -> None:
     assert c.f0_estimated_hz == pytest.approx(true_f0, rel=2e-3)
 
 
+@pytest.mark.parametrize("ratio", [0.96, 0.97, 1.04])
+def test_a_string_a_few_percent_off_its_declared_f0_is_still_helmholtz(ratio: float) -> None:
+    # a black-box user's clean sawtooth 3 % flat of the declared f0 read as raucous
+    true_f0 = F0_HZ * ratio
+    slips = helmholtz_slips(0.01, f0_hz=true_f0)
+    c = judge(sawtooth(slips, np.full(slips.size, DROP_N), f0_hz=true_f0))
+    assert c.regime is Regime.helmholtz
+    assert c.f0_estimated_hz == pytest.approx(true_f0, rel=2e-3)
+
+
 def test_drop_ratio_is_nan_without_bow_speed_beta_and_z0() -> None:
     slips = helmholtz_slips()
     c = classify(sawtooth(slips, np.full(slips.size, DROP_N)), FS_HZ, F0_HZ)

@@ -41,11 +41,11 @@ def test_bad_rates_and_gesture_values_are_refused(run, args, kwargs, rule):
 def test_records_of_the_wrong_shape_are_refused(run):
     with pytest.raises(ValueError, match=r"bridge_force must be 1-D, got shape \(1, "):
         classify(run.bridge_force_n[None, :], run.sample_rate_hz, run.f0_hz)
-    stuck = np.zeros(1000, dtype=bool)
+    stuck = np.zeros(7000, dtype=bool)  # 11.7 periods
     with pytest.raises(ValueError, match="stuck must be 1-D"):
-        classify_stick_slip(stuck.reshape(10, 100), 88200.0, 146.8)
+        classify_stick_slip(stuck.reshape(70, 100), 88200.0, 146.8)
     with pytest.raises(ValueError, match="slip_speed_m_s must have the shape of stuck"):
-        classify_stick_slip(stuck, 88200.0, 146.8, slip_speed_m_s=np.zeros(999))
+        classify_stick_slip(stuck, 88200.0, 146.8, slip_speed_m_s=np.zeros(6999))
     with pytest.raises(ValueError, match="sample_rate_hz must be a finite number > 0"):
         classify_stick_slip(stuck, -1.0, 146.8)
 
@@ -55,3 +55,17 @@ def test_a_bridge_only_run_says_it_has_no_stick_slip_state_and_still_makes_a_dat
         classify_run(run, from_bridge_force=False)
     ds = run.to_dataset()
     assert "bridge_force" in ds and "stuck" not in ds and ds.sizes["time"] == run.n_samples
+
+
+def test_a_record_shorter_than_the_steady_window_is_refused_not_read_as_no_slips(run):
+    # half a period to two periods of Helmholtz motion read as no_stick_slip (a black-box
+    # user's probe); ten periods of f0 are the least that the steady window judges
+    period = int(run.sample_rate_hz / run.f0_hz)
+    rule = r"lasts .* ms, .* periods of f0 = 146.8 Hz; .* so at least 68.1 ms is needed"
+    for n in (period // 2, 2 * period, 9 * period):
+        with pytest.raises(ValueError, match=rule):
+            classify(run.bridge_force_n[-n:], run.sample_rate_hz, run.f0_hz, beta=0.0899)
+        with pytest.raises(ValueError, match=rule):
+            classify_stick_slip(np.zeros(n, dtype=bool), run.sample_rate_hz, run.f0_hz)
+    c = classify(run.bridge_force_n[-11 * period :], run.sample_rate_hz, run.f0_hz, beta=0.0899)
+    assert c.regime.name == "helmholtz"

@@ -51,7 +51,9 @@ class ClassifierConfig:
         fraction of the estimated period: 0.03 (physics.md §6: |x - 1| < 3%; a semitone band is
         +-2.9%).
     f0_search_tolerance : the true fundamental is looked for within this fraction of nominal:
-        0.03 (a 1% mistuned or pitch-flattened string is still found).
+        0.06, about a semitone (a string tuned a few per cent off the f0 it was declared with,
+        or pitch-flattened near the maximum bow force, is still found, and
+        ``f0_estimated_hz`` says where it is; at 0.03 a string 3 % flat read as raucous).
     max_slips_per_pattern, max_pattern_periods : the patterns looked for, m slips per p
         periods, m <= 12 (multiple slipping near the bridge reaches about 1/(3 beta) slips per
         period), p <= 3 (ALF at 2T, 3T).
@@ -112,7 +114,7 @@ class ClassifierConfig:
     steady_periods: int = 10
     pattern_fraction: float = 0.7
     period_tolerance: float = 0.03
-    f0_search_tolerance: float = 0.03
+    f0_search_tolerance: float = 0.06
     max_slips_per_pattern: int = 12
     max_pattern_periods: int = 3
     min_final_helmholtz_periods: int = 5
@@ -393,6 +395,18 @@ def _check_record(x: np.ndarray, name: str) -> None:
         raise ValueError(f"{name} must be 1-D, got shape {x.shape}")
 
 
+def _check_length(n: int, sample_rate_hz: float, f0_hz: float, config: ClassifierConfig) -> None:
+    """A record shorter than the steady window cannot be judged (it would read as no slips)."""
+    periods = n / sample_rate_hz * f0_hz
+    if periods < config.steady_periods:
+        raise ValueError(
+            f"the record lasts {n / sample_rate_hz * 1e3:.3g} ms, {periods:.3g} periods of "
+            f"f0 = {f0_hz:g} Hz; the steady state is judged on the last "
+            f"{config.steady_periods}, so at least {config.steady_periods / f0_hz * 1e3:.3g} ms "
+            "is needed"
+        )
+
+
 def _check_gesture(
     beta: float | None, bow_speed_m_s: float | None = None, z0_kg_s: float | None = None
 ) -> None:
@@ -432,13 +446,15 @@ def classify(
     ------
     ValueError
         If ``bridge_force`` is not 1-D or holds NaN or infinite samples, a rate or a gesture
-        value is out of range, or a period of ``f0_hz`` spans fewer samples than
-        :data:`playmap.schema.MIN_SAMPLES_PER_PERIOD`.
+        value is out of range, a period of ``f0_hz`` spans fewer samples than
+        :data:`playmap.schema.MIN_SAMPLES_PER_PERIOD`, or the record is shorter than the
+        steady window (``config.steady_periods`` periods of ``f0_hz``).
     """
     _check_resolution(sample_rate_hz, f0_hz)
     _check_gesture(beta, bow_speed_m_s, z0_kg_s)
     x = np.asarray(bridge_force, dtype=np.float64)
     _check_record(x, "bridge_force")
+    _check_length(x.size, sample_rate_hz, f0_hz, ClassifierConfig() if config is None else config)
     bad = ~np.isfinite(x)
     if bad.any():  # a sensor dropout must not read as a regime
         raise ValueError(
@@ -512,14 +528,15 @@ def classify_stick_slip(
     config : thresholds; default :class:`ClassifierConfig`.
 
     The periodicity score is that of the stick/slip state (as 0/1); the drop ratio is NaN.
-    ValueError for a record that is not 1-D, a ``slip_speed_m_s`` of another length, or a rate
-    or ``beta`` out of range.
+    ValueError for a record that is not 1-D or shorter than the steady window, a
+    ``slip_speed_m_s`` of another length, or a rate or ``beta`` out of range.
     """
     _check_resolution(sample_rate_hz, f0_hz)
     _check_gesture(beta)
     cfg = ClassifierConfig() if config is None else config
     st = np.asarray(stuck, dtype=bool)
     _check_record(st, "stuck")
+    _check_length(st.size, sample_rate_hz, f0_hz, cfg)
     if slip_speed_m_s is not None and np.shape(slip_speed_m_s) != st.shape:
         raise ValueError(
             f"slip_speed_m_s must have the shape of stuck {st.shape}, "
