@@ -298,6 +298,20 @@ def test_compare_refuses_different_kinds():
     other = synthetic_result_dataset({"force": F * 100, "beta": B})
     with pytest.raises(InputError, match="share no value of 'force'"):
         render_compare(schelleng_ds(), other)
+    # grids that meet at their ends only were drawn as those few cells, stretched over
+    # decades, and "disagree: 0 of 4 cells"
+    ends = synthetic_result_dataset({"force": [F[0], *(F[1:-1] * 1.01), F[-1]], "beta": B})
+    with pytest.raises(InputError, match=r"share only 2 of their \d+ and \d+ values of 'force'"):
+        render_compare(schelleng_ds(), ends)
+
+
+def test_compare_draws_a_grid_nested_in_the_other():
+    from playmap.plot.compare import render_compare
+
+    coarse = synthetic_result_dataset({"force": F[::2], "beta": B})
+    fig = render_compare(schelleng_ds(), coarse)
+    n = len(F[::2]) * len(B)
+    assert f"of {n} cells" in fig.axes[2].get_title()
 
 
 def test_compare_runs_matches_run_ids():

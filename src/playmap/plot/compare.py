@@ -1,6 +1,8 @@
 """``--compare``: two maps of the same kind side by side, plus where they disagree.
 
-Grid stores are matched on the coordinate values they share (to a relative 1e-9); recorded-run
+Grid stores are matched on the coordinate values they share (to a relative 1e-9), which must be
+all of one store's values along each dimension (the same grid, or one nested in the other);
+recorded-run
 stores on ``run_id``. The third panel marks the cells whose regime differs; for Guettler
 diagrams it shows the absolute difference of the pre-Helmholtz duration, with cells where only
 one store reaches Helmholtz in black. A recorded-run store against a Schelleng map (a model's,
@@ -31,6 +33,15 @@ def _match_grid(a: xr.Dataset, b: xr.Dataset, dims: list[str]) -> tuple[xr.Datas
         ia = np.flatnonzero(close.any(axis=1))
         if ia.size == 0:
             raise InputError("--compare", f"the two stores share no value of {dim!r}")
+        if ia.size < min(av.size, bv.size):
+            # two grids that meet at a few values (their ends, say) would be compared on
+            # those alone, drawn as a few huge cells: refused rather than drawn misleadingly
+            raise InputError(
+                "--compare",
+                f"the two stores share only {ia.size} of their {av.size} and {bv.size} values "
+                f"of {dim!r}: compare stores swept over the same values, or one over a "
+                "subset of the other's",
+            )
         sel_a[dim] = ia
         sel_b[dim] = np.argmax(close[ia], axis=1)
     a2 = a.isel(sel_a)
