@@ -202,6 +202,23 @@ def test_sigkilled_cli_sweep_resumes_to_the_same_store(tmp_path: Path) -> None:
 
 
 @pytest.mark.integration
+def test_a_sigterm_to_the_cli_leaves_the_store_saying_what_is_on_disk(tmp_path: Path) -> None:
+    """A batch system's time limit sends SIGTERM: the sweep stops as at Ctrl-C, so the store's
+    counts match its done mask (they said 0 cells done of 100 written), and the exit code is
+    the shell's for a kill by SIGTERM."""
+    args = ["--set", "grid.force.num=8", "--set", "sweep.chunk_cells=1", "--workers", "0"]
+    part = tmp_path / "part.zarr"
+    cmd = [sys.executable, "-m", "playmap", "sweep", str(SMOKE), "--quiet", *args]
+    proc = subprocess.Popen([*cmd, "--out", str(part)], stderr=subprocess.PIPE, text=True)
+    kill_when_partly_done(proc, part, 24, timeout_s=120, sig=signal.SIGTERM)
+    assert proc.returncode == 143
+    assert "playmap: terminated (SIGTERM)" in proc.stderr.read()
+    ds = xr.open_zarr(part)
+    assert 0 < int(ds.done.values.sum()) < 24
+    assert ds.attrs["cells_done"] == int(ds.done.values.sum())
+
+
+@pytest.mark.integration
 def test_a_reader_mid_sweep_sees_finished_cells_and_their_count(tmp_path: Path) -> None:
     """Opened with plain xarray while a sweep runs, the store shows the finished cells, fill
     elsewhere, and a ``cells_done`` attribute that matches the done mask."""

@@ -30,6 +30,13 @@ R = TypeVar("R")
 
 #: Set by :func:`interrupt_guard`'s SIGINT handler; cleared when the guard ends.
 _INTERRUPTED = threading.Event()
+#: Set with it when the signal was SIGTERM.
+_TERMINATED = threading.Event()
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (a batch system's time limit, ``kill``) inside :func:`interrupt_guard`: it
+    stops the work the way Ctrl-C does, so a sweep's store says what is on disk."""
 
 
 @contextlib.contextmanager
@@ -52,10 +59,15 @@ def interrupt_guard() -> Iterator[None]:
     if previous is not signal.default_int_handler:
         yield
         return
+    # SIGTERM's default kills the process where it stands, leaving a store's counts stale
+    previous_term = signal.getsignal(signal.SIGTERM)
+    catch_term = previous_term == signal.SIG_DFL
 
     def handler(signum: int, frame: Any) -> None:
+        if signum == signal.SIGTERM:
+            _TERMINATED.set()
         _INTERRUPTED.set()
-        raise KeyboardInterrupt
+        raise Terminated if signum == signal.SIGTERM else KeyboardInterrupt
 
     unraisable = sys.unraisablehook
 
@@ -66,18 +78,23 @@ def interrupt_guard() -> Iterator[None]:
             unraisable(info)
 
     signal.signal(signal.SIGINT, handler)
+    if catch_term:
+        signal.signal(signal.SIGTERM, handler)
     sys.unraisablehook = quiet_unraisable
     try:
         yield
     finally:
         signal.signal(signal.SIGINT, previous)
+        if catch_term:
+            signal.signal(signal.SIGTERM, previous_term)
         sys.unraisablehook = unraisable
         _INTERRUPTED.clear()
+        _TERMINATED.clear()
 
 
 def _raise_if_interrupted() -> None:
     if _INTERRUPTED.is_set():
-        raise KeyboardInterrupt
+        raise Terminated if _TERMINATED.is_set() else KeyboardInterrupt
 
 
 def default_workers() -> int:

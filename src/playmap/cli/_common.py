@@ -70,7 +70,12 @@ def handle_errors(fn: F) -> F:
             where = exc.filename or "output"
             print(f"playmap: error: cannot use {where}: {exc.strerror or exc}", file=sys.stderr)
             raise typer.Exit(1) from None
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as exc:
+            from playmap.executor import Terminated
+
+            if isinstance(exc, Terminated):  # 128 + SIGTERM, as the shell reports a kill
+                print("playmap: terminated (SIGTERM)", file=sys.stderr)
+                raise typer.Exit(143) from None
             print("playmap: interrupted", file=sys.stderr)
             raise typer.Exit(130) from None
         except Exception as exc:
