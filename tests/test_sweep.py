@@ -761,3 +761,24 @@ def test_the_worker_warm_up_loads_the_kernels_in_a_thread() -> None:
     thread.join(timeout=600)
     assert not thread.is_alive()
     warmup.warm()  # what the thread ran (errors there are suppressed) runs without error
+
+
+def test_a_cluster_that_cannot_be_reached_leaves_no_store(tmp_path: Path, monkeypatch) -> None:
+    """``--scheduler`` at an address where nothing listens: refused (exit 2 in the CLI), and
+    neither a grid's store nor a session's is left behind, empty (a session's was)."""
+    from playmap.sweep import sweep_session
+    from playmap.testing import write_session
+
+    def unreachable(workers=None, scheduler=None, *, wait=True):  # type: ignore[no-untyped-def]
+        raise InputError("scheduler (--scheduler)", f"cannot connect to {scheduler!r}")
+
+    monkeypatch.setattr(executor, "open_client", unreachable)
+    session = write_session(tmp_path, [{"force_n": 1.0, "beta": 0.0899, "bow_speed_m_s": 0.1}])
+    for label, run in (
+        ("grid", lambda out: sweep(SMOKE, out, scheduler="tcp://127.0.0.1:1")),
+        ("session", lambda out: sweep_session(session, out, scheduler="tcp://127.0.0.1:1")),
+    ):
+        out = tmp_path / f"{label}.zarr"
+        with pytest.raises(InputError, match="cannot connect"):
+            run(out)
+        assert not out.exists(), label

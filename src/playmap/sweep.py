@@ -889,7 +889,7 @@ def sweep_recorded(
     (samples_n, sample_rate_hz)``), ``.f0_hz`` and ``.z0_kg_s``. Signals are read by the
     driver as their batch is handed out and travel with the task.
     """
-    from playmap.io.store import ResultStore, choose_chunks, writer_lock
+    from playmap.io.store import ChunkLayout, ResultStore, choose_chunks, writer_lock
 
     start = time.perf_counter()
     if not session.runs:
@@ -900,12 +900,18 @@ def sweep_recorded(
         chunk_cells = int(min(MAX_CHUNK_CELLS, max(1, round(TARGET_CHUNK_S / est))))
     chunks = choose_chunks((len(session.runs),), chunk_cells)
     fn = run_fn or evaluate_recorded
-    with writer_lock(out):
-        store, _ = ResultStore.open_or_create(
+
+    def open_store() -> ResultStore:
+        return ResultStore.open_or_create(
             out, session_template(session), chunks=chunks, overwrite=overwrite
-        )
+        )[0]
+
+    with writer_lock(out):
+        # a new store is written once the executor is up (as for a grid): a cluster that
+        # cannot be reached must leave no empty store behind
+        fresh = overwrite or not Path(out).exists()
         return _drive(
-            store,
+            ChunkLayout((len(session.runs),), chunks) if fresh else open_store(),
             make_batches=lambda cells, sizer, threads: _recorded_batches(
                 session, cells, sizer, threads, fn
             ),
@@ -915,6 +921,7 @@ def sweep_recorded(
             progress=progress,
             start=start,
             run_fn=run_recorded_batch,
+            open_store=open_store if fresh else None,
         )
 
 
