@@ -336,6 +336,17 @@ def test_format_from_suffix(tmp_path: Path, suffix: str, magic: bytes):
     assert out.read_bytes().startswith(magic)
 
 
+def test_plot_store_takes_store_paths_as_a_notebook_passes_them(tmp_path: Path):
+    # plot_store("x.zarr", ...) failed with "'str' object has no attribute 'data_vars'"
+    store = write_store(
+        synthetic_result_dataset({"force": F[:4], "beta": B[:3]}), tmp_path / "s.zarr"
+    )
+    assert plot_store(str(store), tmp_path / "a.png").read_bytes().startswith(b"\x89PNG")
+    assert plot_store(store, tmp_path / "b.png", compare=str(store)).exists()
+    with pytest.raises(InputError, match="store does not exist"):
+        plot_store(tmp_path / "nope.zarr", tmp_path / "c.png")
+
+
 def test_figures_for_papers_embed_truetype_keep_svg_text_and_take_a_dpi(tmp_path: Path):
     ds = synthetic_result_dataset({"force": F[:4], "beta": B[:3]})
     pdf = plot_store(ds, tmp_path / "f.pdf").read_bytes()

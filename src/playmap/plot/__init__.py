@@ -364,10 +364,10 @@ def plot_row(stores: dict[str, xr.Dataset], out: str | Path) -> Path:
 
 
 def plot_store(
-    ds: xr.Dataset,
+    ds: xr.Dataset | str | Path,
     out: str | Path,
     *,
-    compare: xr.Dataset | None = None,
+    compare: xr.Dataset | str | Path | None = None,
     labels: tuple[str, str] = ("store", "compared store"),
     dpi: float = DPI,
 ) -> Path:
@@ -376,12 +376,13 @@ def plot_store(
     Parameters
     ----------
     ds
-        A result dataset (``shared/spec/results.md``).
+        A result dataset (``shared/spec/results.md``), or the path of its store (opened with
+        :func:`open_store`).
     out
         Figure path; format from the suffix (``.png``, ``.pdf``, ``.svg``).
     compare
-        A second result dataset of the same kind: both maps side by side and a map of the
-        cells (or runs) where they disagree.
+        A second result dataset (or store path) of the same kind: both maps side by side and a
+        map of the cells (or runs) where they disagree.
     labels
         Panel titles of the two stores in a comparison.
     dpi
@@ -399,6 +400,10 @@ def plot_store(
         cannot be compared.
     """
     path = check_format(out)
+    if isinstance(ds, (str, Path)):
+        ds = open_store(ds)
+    if isinstance(compare, (str, Path)):
+        compare = open_store(compare)
     if compare is None:
         fig = render(ds)
     else:
