@@ -85,6 +85,18 @@ def test_column_order_is_free_and_bom_is_accepted(tmp_path: Path):
     assert run.run_id == "x" and run.metadata == {"note": "hello"}
 
 
+def test_empty_column_names_are_kept_as_unnamed_metadata(tmp_path: Path):
+    # pandas to_csv() writes its index under an empty name; Excel leaves trailing ",,"
+    folder = write_session(tmp_path, runs3()[:2], sample_rate_hz=FS, duration_s=DUR)
+    path = folder / "runs.csv"
+    header, *rows = path.read_text().splitlines()
+    lines = [f",{header},unnamed_10,"] + [f"{k},{row},x," for k, row in enumerate(rows)]
+    path.write_text("\n".join(lines) + "\n")
+    a, b = read_session(folder).runs
+    assert (a.run_id, a.force_n, b.run_id) == ("a", 0.5, "b")
+    assert b.metadata == {"unnamed_0": "1", "take": "t2", "unnamed_10": "x", "unnamed_10_": ""}
+
+
 def test_windows_folder_separators_in_file_are_accepted(tmp_path: Path):
     folder = write_session(tmp_path, runs3()[:1], sample_rate_hz=FS, duration_s=DUR)
     (written,) = read_session(folder).runs

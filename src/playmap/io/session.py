@@ -202,6 +202,28 @@ def _header_hint(header: list[str], missing: list[str]) -> str:
     return ""
 
 
+def _name_unnamed_columns(header: list[str]) -> list[str]:
+    """The header with each empty column name replaced by ``unnamed_<k>`` (k: its 0-based
+    column position), so the column is kept as metadata like any unknown one.
+
+    pandas' ``to_csv()`` writes its index under an empty name and Excel leaves trailing
+    ``,,,``; the spec has files from other tools accepted and unknown columns kept. The
+    index may mean something to the user, so it is kept rather than dropped; metadata keys
+    must be unique and non-empty, hence the generated name. Where the header already has a
+    column of that name, ``_`` is appended until the name is free.
+    """
+    taken = set(header)
+    named: list[str] = []
+    for k, name in enumerate(header):
+        if not name:
+            name = f"unnamed_{k}"
+            while name in taken:
+                name += "_"
+            taken.add(name)
+        named.append(name)
+    return named
+
+
 def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, int, list[str]]]]:
     """Header and ``(row, line, cells)`` of a manifest; blank lines are skipped."""
     source = str(path)
@@ -226,10 +248,9 @@ def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, int, list[str]]]]
         raise InputError(source, f"is not valid CSV: {exc}", f"line {reader.line_num}") from None
     if header is None:
         raise InputError(source, "is empty; it needs a header row and one row per run")
+    header = _name_unnamed_columns(header)
     seen: set[str] = set()
     for name in header:
-        if not name:
-            raise InputError(source, "header has an empty column name", "line 1")
         if name in seen:
             raise InputError(source, f"header repeats column {name!r}", "line 1")
         seen.add(name)
