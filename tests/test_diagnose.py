@@ -488,6 +488,27 @@ def test_f0_and_z0_can_be_given_where_instrument_toml_has_none(tmp_path, monkeyp
     assert result.exit_code == 2 and "f0_hz must be a finite number > 0" in result.output
 
 
+def test_f0_and_z0_on_the_command_line_win_over_instrument_toml_with_a_note(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    import playmap.diagnose as dg
+    from playmap.cli import app
+
+    folder = _two_runs(tmp_path)  # instrument.toml: f0_hz = 146.8, z0_kg_s = 0.55
+    seen = {}
+
+    def stop(rcfg, session):
+        seen["f0_z0"] = (session.f0_hz, session.z0_kg_s)
+        raise AssertionError("stopped after reading the session")
+
+    monkeypatch.setattr(dg, "_with_known_sensor", stop)
+    args = ["diagnose", str(folder), "--report", str(tmp_path / "r.json")]
+    result = CliRunner().invoke(app, [*args, "--f0-hz", "150", "--z0-kg-s", "0.55"])
+    assert seen.get("f0_z0") == (150.0, 0.55), result.output
+    notes = [line for line in result.stderr.splitlines() if "overrides" in line]
+    assert notes == ["playmap: --f0-hz 150 overrides instrument.toml's string.f0_hz = 146.8"]
+
+
 def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch):
     from typer.testing import CliRunner
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.io import wavfile
 
-from playmap.errors import InputError
+from playmap.errors import InputError, PlaymapNote
 from playmap.io.session import read_manifest, read_session
 from playmap.testing import synthetic_helmholtz, write_session
 
@@ -130,9 +130,13 @@ def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
     (folder / "instrument.toml").write_text(
         '[string]\nf0_hz = 146.8\nname = "cello D"\n[bow]\nhair = "horse"\n'
     )
-    s = read_session(folder, f0_hz=98.0, z0_kg_s=0.6)
-    assert s.f0_hz == 146.8  # the file wins; the argument only fills the gap
+    note = r"--f0-hz 98 overrides instrument.toml's string.f0_hz = 146.8"
+    with pytest.warns(PlaymapNote, match=note) as notes:
+        s = read_session(folder, f0_hz=98.0, z0_kg_s=0.6)
+    assert len(notes) == 1  # z0_kg_s only fills the gap
+    assert s.f0_hz == 98.0  # an explicit value wins over the file's, with a note
     assert s.z0_kg_s == 0.6
+    assert read_session(folder, f0_hz=146.8, z0_kg_s=0.6).f0_hz == 146.8  # same: no note
     assert s.instrument["bow"] == {"hair": "horse"}
     with pytest.raises(InputError, match=r"z0_kg_s is not given: put it under \[string\]"):
         read_session(folder)  # the file exists but lacks the key

@@ -631,6 +631,25 @@ def test_session_sweep_refuses_set(tmp_path: Path) -> None:
         run_sweep(SMOKE, tmp_path / "x.zarr", f0_hz=146.8, workers=0)
 
 
+def test_cli_f0_on_the_command_line_wins_over_instrument_toml_with_a_note(
+    tmp_path: Path,
+) -> None:
+    from typer.testing import CliRunner
+
+    from playmap.cli import app
+    from playmap.testing import write_session
+
+    session = write_session(tmp_path, [{"run_id": "a"}, {"run_id": "b"}], duration_s=0.2)
+    out = tmp_path / "runs.zarr"
+    args = ["sweep", str(session), "--out", str(out), "--workers", "0", "--f0-hz", "150"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "playmap: --f0-hz 150 overrides instrument.toml's string.f0_hz = 146.8" in (
+        result.stderr.splitlines()
+    )
+    assert xr.open_zarr(out).attrs["string_f0_hz"] == 150.0
+
+
 @pytest.mark.integration
 def test_cli_session_without_instrument_takes_f0_and_z0(tmp_path: Path) -> None:
     from playmap.testing import write_session

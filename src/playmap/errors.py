@@ -1,10 +1,16 @@
-"""Exceptions that the command line maps to exit codes (bad input: 2, anything else: 1)."""
+"""Exceptions that the command line maps to exit codes (bad input: 2, anything else: 1), and
+the note (a warning) that it prints as one line."""
 
 from __future__ import annotations
 
 
 class PlaymapError(Exception):
     """Base class of playmap's own errors (CLI exit code 1)."""
+
+
+class PlaymapNote(UserWarning):
+    """Something the user should know that is not an error (an explicit value replacing a
+    file's); the command line prints it as one ``playmap: ...`` line on stderr."""
 
 
 class InputError(PlaymapError):

@@ -273,8 +273,9 @@ def sweep(
         The per-cell function (default :func:`evaluate_cell`); picklable, module level. For
         tests and for studies that compute something else per cell.
     f0_hz, z0_kg_s
-        For a session without ``instrument.toml``: the nominal open-string fundamental (Hz)
-        and impedance (kg/s). A config gives these in ``[string]`` instead.
+        For a session: the nominal open-string fundamental (Hz) and impedance (kg/s), needed
+        where ``instrument.toml`` does not give them and winning over it where it does (with
+        a :class:`~playmap.errors.PlaymapNote`). A config gives these in ``[string]`` instead.
 
     Raises
     ------
@@ -933,8 +934,7 @@ def sweep_session(
 
     The session is read and fully validated by :func:`playmap.io.session.read_session`
     before the store is touched; the layout is ``shared/spec/results.md`` "Recorded-run
-    sweeps". ``f0_hz`` and ``z0_kg_s`` (Hz, kg/s) are used where ``instrument.toml`` does not
-    give them.
+    sweeps". ``f0_hz`` and ``z0_kg_s`` (Hz, kg/s), where given, win over ``instrument.toml``'s.
     """
     from playmap.io.session import read_session
 

@@ -2,14 +2,16 @@
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import sys
-from collections.abc import Callable
+import warnings
+from collections.abc import Callable, Iterator
 from typing import Annotated, Any, Optional, TypeVar
 
 import typer
 
-from playmap.errors import InputError
+from playmap.errors import InputError, PlaymapNote
 
 F = TypeVar("F", bound=Callable[..., Any])
 
@@ -29,7 +31,8 @@ F0Option = Annotated[
     Optional[float],  # noqa: UP045
     typer.Option(
         "--f0-hz",
-        help="Session without f0_hz in instrument.toml: nominal open-string fundamental, Hz.",
+        help="Nominal open-string fundamental of a session, Hz (needed without f0_hz in "
+        "instrument.toml; wins over it, with a note).",
         show_default=False,
     ),
 ]
@@ -37,13 +40,32 @@ Z0Option = Annotated[
     Optional[float],  # noqa: UP045
     typer.Option(
         "--z0-kg-s",
-        help="Session without z0_kg_s in instrument.toml: string impedance Z0, kg/s.",
+        help="String impedance Z0 of a session, kg/s (needed without z0_kg_s in "
+        "instrument.toml; wins over it, with a note).",
         show_default=False,
     ),
 ]
 
 #: Set by the global ``--traceback`` flag.
 STATE = {"traceback": False, "quiet": False}
+
+
+@contextlib.contextmanager
+def notes_on_stderr() -> Iterator[None]:
+    """Print each :class:`~playmap.errors.PlaymapNote` warning as one ``playmap: ...`` line
+    on stderr (every time); other warnings are shown as before."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", PlaymapNote)
+        show_other = warnings.showwarning
+
+        def show(message: Any, category: type[Warning], *args: Any, **kwargs: Any) -> None:
+            if issubclass(category, PlaymapNote):
+                print(f"playmap: {message}", file=sys.stderr, flush=True)
+            else:
+                show_other(message, category, *args, **kwargs)
+
+        warnings.showwarning = show
+        yield
 
 
 def handle_errors(fn: F) -> F:
@@ -54,7 +76,7 @@ def handle_errors(fn: F) -> F:
         from playmap.executor import interrupt_guard
 
         try:
-            with interrupt_guard():
+            with interrupt_guard(), notes_on_stderr():
                 return fn(*args, **kwargs)
         except typer.Exit:
             raise

@@ -411,7 +411,7 @@ def diagnose(
     features, residual : feature and residual settings.
     budget : scales the optimisers' iteration counts (1 = default; 0.05 to 100).
     f0_hz, z0_kg_s : nominal open-string fundamental (Hz) and impedance (kg/s) for a session
-        whose ``instrument.toml`` does not give them (the file's values take precedence).
+        whose ``instrument.toml`` does not give them; where given they win over the file's.
 
     Returns
     -------

@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import math
 import sys
+import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from playmap.config import MIN_DURATION_PERIODS
-from playmap.errors import InputError
+from playmap.errors import InputError, PlaymapNote
 from playmap.io import signals
 from playmap.schema import MANIFEST_TO_STORE, MIN_SAMPLES_PER_PERIOD
 
@@ -415,33 +416,40 @@ def read_instrument(path: str | Path) -> dict[str, Any]:
 
 
 def _instrument_value(
-    instrument: Mapping[str, Any], toml: Path, key: str, fallback: float | None, option: str
-) -> float:
+    instrument: Mapping[str, Any], toml: Path, key: str, given: float | None, flag: str
+) -> tuple[float, str | None]:
+    """``key`` of ``[string]``: the caller's ``given`` value where there is one (an explicit
+    value is not dropped), else the file's. Returns the value and a note where ``given``
+    replaced a different value of the file (None otherwise)."""
     table = instrument.get("string", {})
     if not isinstance(table, Mapping):
         raise InputError(str(toml), "[string] must be a table", "string")
-    value = table.get(key)
-    source, where = str(toml), f"[string] {key}"
-    if value is None:
-        value = fallback
-        source, where = option, "argument"
-        if value is None and not toml.exists():
-            raise InputError(
-                str(toml),
-                f"does not exist, so {key} is not given: write it under [string] there "
-                f"or pass {option}",
-            )
-        if value is None:
-            raise InputError(
-                str(toml),
-                f"{key} is not given: put it under [string] in {INSTRUMENT} or pass {option}",
-                f"[string] {key}",
-            )
+    in_file = table.get(key)
+    option = f"{key} ({flag})"
+    if given is not None:
+        value, source, where = given, option, "argument"
+    elif in_file is not None:
+        value, source, where = in_file, str(toml), f"[string] {key}"
+    elif not toml.exists():
+        raise InputError(
+            str(toml),
+            f"does not exist, so {key} is not given: write it under [string] there "
+            f"or pass {option}",
+        )
+    else:
+        raise InputError(
+            str(toml),
+            f"{key} is not given: put it under [string] in {INSTRUMENT} or pass {option}",
+            f"[string] {key}",
+        )
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(source, f"{key} must be a number, got {value!r}", where)
     if not (math.isfinite(value) and value > 0):
         raise InputError(source, f"{key} must be a finite number > 0, got {value!r}", where)
-    return float(value)
+    note = None
+    if given is not None and in_file is not None and in_file != given:
+        note = f"{flag} {given:g} overrides {INSTRUMENT}'s string.{key} = {in_file!r}"
+    return float(value), note
 
 
 def read_session(
@@ -454,8 +462,9 @@ def read_session(
     path
         The session folder (holding ``runs.csv``, optionally ``instrument.toml``).
     f0_hz, z0_kg_s
-        Nominal open-string fundamental (Hz) and impedance (kg/s), used where
-        ``instrument.toml`` does not give them (the file's values take precedence).
+        Nominal open-string fundamental (Hz) and impedance (kg/s). Where given they win over
+        ``instrument.toml``'s (a :class:`~playmap.errors.PlaymapNote` warning says which
+        different value they replaced); else the file must give them.
 
     Returns
     -------
@@ -477,8 +486,8 @@ def read_session(
         raise InputError(str(folder / "runs.csv"), "the session manifest runs.csv is missing")
     toml = folder / INSTRUMENT
     instrument = read_instrument(folder)
-    f0 = _instrument_value(instrument, toml, "f0_hz", f0_hz, "f0_hz (--f0-hz)")
-    z0 = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "z0_kg_s (--z0-kg-s)")
+    f0, f0_note = _instrument_value(instrument, toml, "f0_hz", f0_hz, "--f0-hz")
+    z0, z0_note = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "--z0-kg-s")
     runs = read_manifest(folder)
     for run in runs:
         where = f"{MANIFEST} row {run.row}, run {run.run_id!r}"
@@ -501,4 +510,7 @@ def read_session(
                 "is needed",
                 where,
             )
+    for note in (f0_note, z0_note):  # only once the whole session is known to be good
+        if note is not None:
+            warnings.warn(note, PlaymapNote, stacklevel=2)
     return Session(path=folder, runs=runs, f0_hz=f0, z0_kg_s=z0, instrument=instrument)
