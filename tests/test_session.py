@@ -342,6 +342,19 @@ def test_a_sample_rate_too_low_for_f0_is_refused_naming_the_run(tmp_path: Path):
 def test_a_recording_shorter_than_the_classifiers_window_is_refused(tmp_path: Path):
     # 60 ms of the cello D is 8.8 periods; the classifier judges the last 10
     folder = write_session(tmp_path, runs3()[:2], sample_rate_hz=FS, duration_s=0.06)
-    with pytest.raises(InputError, match=r"60.0 ms, 8.81 periods of f0 = 146.8 Hz.* 68 ms") as info:
+    with pytest.raises(InputError, match=r"60.0 ms, 8.81 periods of f0 = 146.8 Hz.* 69 ms") as info:
         read_session(folder)
     assert info.value.location == "runs.csv row 1, run 'a'"
+
+
+@pytest.mark.parametrize("duration_s", [0.045, 0.055, 0.068])
+def test_a_short_recording_is_told_the_larger_minimum_and_that_length_passes(
+    tmp_path: Path, duration_s: float
+):
+    # the format's 50 ms floor and the classifier's 10 periods (68.1 ms of the cello D):
+    # every short record hears the larger one, rounded up, and a record that long passes
+    folder = write_session(tmp_path, runs3()[:1], sample_rate_hz=FS, duration_s=duration_s)
+    with pytest.raises(InputError, match=r"so at least 69 ms is needed$"):
+        read_session(folder)
+    folder = write_session(tmp_path / "long", runs3()[:1], sample_rate_hz=FS, duration_s=0.069)
+    assert read_session(folder).runs[0].n_samples == round(FS * 0.069)

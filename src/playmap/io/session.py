@@ -344,7 +344,9 @@ def _parse_run(
     )
 
 
-def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[RecordedRun, ...]:
+def read_manifest(
+    path: str | Path, *, check_signals: bool = True, min_duration_s: float = signals.MIN_DURATION_S
+) -> tuple[RecordedRun, ...]:
     """Read and validate a session's ``runs.csv`` (and, by default, every signal file).
 
     Parameters
@@ -353,7 +355,9 @@ def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[Reco
         Session folder (or the ``runs.csv`` inside it).
     check_signals
         Decode every signal once to check it (decodes, 1-D, non-empty, finite, at least
-        :data:`playmap.io.signals.MIN_DURATION_S` long); only its length and rate are kept.
+        ``min_duration_s`` long); only its length and rate are kept.
+    min_duration_s
+        Shortest signal accepted, s (default :data:`playmap.io.signals.MIN_DURATION_S`).
 
     Raises
     ------
@@ -378,7 +382,9 @@ def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[Reco
         first_row[run.run_id] = row
         if check_signals:
             try:
-                info = signals.check_signal(run.file, run.sample_rate_hz, scale=run.scale)
+                info = signals.check_signal(
+                    run.file, run.sample_rate_hz, scale=run.scale, min_duration_s=min_duration_s
+                )
             except InputError as exc:
                 raise InputError(
                     exc.source,
@@ -452,6 +458,26 @@ def _instrument_value(
     return float(value), note
 
 
+def _check_duration(run: RecordedRun, f0_hz: float, where: str) -> None:
+    """Refuse a signal shorter than the larger of the two minimums, stating that one: the
+    format's floor (:data:`playmap.io.signals.MIN_DURATION_S`) and the classifier's window
+    (it judges the steady state on the last :data:`MIN_DURATION_PERIODS` periods of f0)."""
+    window_s = MIN_DURATION_PERIODS / f0_hz
+    need_s = max(signals.MIN_DURATION_S, window_s)
+    if run.duration_s >= need_s:
+        return
+    lasts = f"signal lasts {run.duration_s * 1e3:.1f} ms"
+    if window_s < signals.MIN_DURATION_S:
+        rule = f"{lasts}; at least {signals.needed_ms(need_s)} ms is needed"
+    else:
+        rule = (
+            f"{lasts}, {run.duration_s * f0_hz:.3g} periods of f0 = {f0_hz:g} Hz; the "
+            f"classifier judges the steady state on the last {MIN_DURATION_PERIODS}, so at "
+            f"least {signals.needed_ms(need_s)} ms is needed"
+        )
+    raise InputError(str(run.file), rule, where)
+
+
 def read_session(
     path: str | Path, *, f0_hz: float | None = None, z0_kg_s: float | None = None
 ) -> Session:
@@ -488,7 +514,7 @@ def read_session(
     instrument = read_instrument(folder)
     f0, f0_note = _instrument_value(instrument, toml, "f0_hz", f0_hz, "--f0-hz")
     z0, z0_note = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "--z0-kg-s")
-    runs = read_manifest(folder)
+    runs = read_manifest(folder, min_duration_s=0.0)  # checked below, against f0 too
     for run in runs:
         where = f"{MANIFEST} row {run.row}, run {run.run_id!r}"
         per_period = run.signal_rate_hz / f0
@@ -500,16 +526,7 @@ def read_session(
                 f"{MIN_SAMPLES_PER_PERIOD}",
                 where,
             )
-        periods = run.duration_s * f0
-        if periods < MIN_DURATION_PERIODS:  # the classifier judges the last 10 periods
-            raise InputError(
-                str(run.file),
-                f"signal lasts {run.duration_s * 1e3:.1f} ms, {periods:.3g} periods of f0 = "
-                f"{f0:g} Hz; the classifier judges the steady state on the last "
-                f"{MIN_DURATION_PERIODS}, so at least {MIN_DURATION_PERIODS / f0 * 1e3:.0f} ms "
-                "is needed",
-                where,
-            )
+        _check_duration(run, f0, where)
     for note in (f0_note, z0_note):  # only once the whole session is known to be good
         if note is not None:
             warnings.warn(note, PlaymapNote, stacklevel=2)

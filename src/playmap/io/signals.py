@@ -178,7 +178,14 @@ register_reader(".csv", _read_csv)
 # --------------------------------------------------------------------------------------------
 # Public entry points
 # --------------------------------------------------------------------------------------------
-def decode(path: str | Path, sample_rate_hz: float | None = None) -> tuple[np.ndarray, float]:
+def needed_ms(duration_s: float) -> int:
+    """A shortest duration in whole milliseconds, rounded up: a record that long passes."""
+    return math.ceil(round(duration_s * 1e3, 6))
+
+
+def decode(
+    path: str | Path, sample_rate_hz: float | None = None, *, min_duration_s: float = MIN_DURATION_S
+) -> tuple[np.ndarray, float]:
     """Decode a signal file and check it, without applying ``scale``.
 
     Parameters
@@ -188,6 +195,8 @@ def decode(path: str | Path, sample_rate_hz: float | None = None) -> tuple[np.nd
     sample_rate_hz
         Sampling rate, Hz; required for formats without a header (``.npy``, ``.csv``), checked
         against the header for ``.wav``.
+    min_duration_s
+        Shortest signal accepted, s (0: any length).
 
     Returns
     -------
@@ -198,7 +207,7 @@ def decode(path: str | Path, sample_rate_hz: float | None = None) -> tuple[np.nd
     ------
     InputError
         Missing or undecodable file, not 1-D, empty, non-finite samples, shorter than
-        :data:`MIN_DURATION_S`.
+        ``min_duration_s``.
     """
     p = Path(path)
     reader = READERS.get(p.suffix.lower())
@@ -224,21 +233,25 @@ def decode(path: str | Path, sample_rate_hz: float | None = None) -> tuple[np.nd
             str(p), f"signal has {int(bad.sum())} NaN or infinite samples (first at sample {first})"
         )
     duration_s = samples.size / rate_hz
-    if duration_s < MIN_DURATION_S:
+    if duration_s < min_duration_s:
         raise InputError(
             str(p),
-            f"signal lasts {duration_s * 1e3:.1f} ms; at least {MIN_DURATION_S * 1e3:.0f} ms "
+            f"signal lasts {duration_s * 1e3:.1f} ms; at least {needed_ms(min_duration_s)} ms "
             "is needed",
         )
     return samples, rate_hz
 
 
 def check_signal(
-    path: str | Path, sample_rate_hz: float | None = None, *, scale: float = 1.0
+    path: str | Path,
+    sample_rate_hz: float | None = None,
+    *,
+    scale: float = 1.0,
+    min_duration_s: float = MIN_DURATION_S,
 ) -> SignalInfo:
     """Validate a signal file as :func:`decode` does, and that its samples times ``scale``
     stay finite, and return its length and rate only."""
-    samples, rate_hz = decode(path, sample_rate_hz)
+    samples, rate_hz = decode(path, sample_rate_hz, min_duration_s=min_duration_s)
     peak = float(np.max(np.abs(samples)))
     if not math.isfinite(peak * abs(scale)):  # Python floats overflow to inf, silently
         raise InputError(
