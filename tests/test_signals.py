@@ -129,6 +129,47 @@ def test_csv_names_the_bad_line(tmp_path: Path):
     assert info.value.location == "line 3"
 
 
+UNKNOWN = 0xFFFFFFFF  # the size a streaming (pipe) writer leaves in a WAV header
+
+
+@pytest.mark.parametrize(
+    ("riff_size", "data_size", "fmt"),
+    [
+        (UNKNOWN, UNKNOWN, "wav16"),
+        (UNKNOWN, None, "wav16"),
+        (None, UNKNOWN, "wav24"),
+        (0, 0, "wav16"),
+        (None, 0, "wavf32"),
+        (UNKNOWN, 10**6, "wav16"),  # a real-looking size past the end, under an unknown RIFF
+    ],
+)
+def test_wav_placeholder_sizes_mean_to_the_end_of_the_file(
+    tmp_path: Path, riff_size, data_size, fmt
+):
+    x = tone(1000)
+    path = write_wav(tmp_path / "a.wav", x, FS, fmt)
+    expected, _ = decode(path)
+    raw = bytearray(path.read_bytes())
+    data_at = raw.index(b"data")
+    if riff_size is not None:
+        raw[4:8] = riff_size.to_bytes(4, "little")
+    if data_size is not None:
+        raw[data_at + 4 : data_at + 8] = data_size.to_bytes(4, "little")
+        raw += b"\x01"  # a part frame a streaming writer was cut in: dropped
+    path.write_bytes(bytes(raw))
+    samples, rate = decode(path)
+    assert rate == FS
+    np.testing.assert_array_equal(samples, expected)
+
+
+def test_wav_with_a_real_data_size_past_the_end_is_still_truncated(tmp_path: Path):
+    path = write_wav(tmp_path / "a.wav", tone(1000), FS)
+    raw = path.read_bytes()
+    path.write_bytes(raw[: len(raw) - 2 * 400])  # the RIFF and data sizes say 400 more
+    with pytest.raises(InputError, match="truncated"):
+        decode(path)
+
+
 def test_wav_rate_must_agree_with_manifest(tmp_path: Path):
     path = write_wav(tmp_path / "a.wav", tone(), FS)
     assert decode(path, FS)[1] == FS

@@ -4,7 +4,9 @@ A small registry maps a file suffix to a reader. Built-in readers:
 
 - ``.wav`` through :func:`scipy.io.wavfile.read`: mono only; PCM integer samples (8-bit
   unsigned, 16, 24 and 32-bit signed) are returned as fractions of full scale (-1...1);
-  float samples as they are. The sample rate comes from the header.
+  float samples as they are. The sample rate comes from the header. The RIFF and data sizes
+  that streaming writers leave as placeholders (0 or 0xFFFFFFFF) are read as "to the end of
+  the file".
 - ``.npy``: a 1-D real array; the sample rate must be given.
 - ``.csv``: one number per line, no header; blank lines are skipped; the sample rate must be
   given.
@@ -16,7 +18,9 @@ multiply by ``scale`` to get newtons (:func:`read_signal` does). All failures ar
 
 from __future__ import annotations
 
+import io
 import math
+import struct
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -79,13 +83,60 @@ def supported_suffixes() -> tuple[str, ...]:
 # --------------------------------------------------------------------------------------------
 # Built-in readers
 # --------------------------------------------------------------------------------------------
+#: Size fields that streaming writers (a pipe, an unseekable output) leave in a WAV header.
+WAV_PLACEHOLDER_SIZES = (0, 0xFFFFFFFF)
+
+
+def _wav_with_real_sizes(path: Path) -> io.BytesIO | None:
+    """The WAV file with real RIFF and ``data`` sizes where a streaming writer left
+    placeholders (:data:`WAV_PLACEHOLDER_SIZES`); None where there is nothing to repair.
+
+    A placeholder ``data`` size (or one past the end of the file under a placeholder RIFF
+    size) means the samples run to the end of the file, whole frames only. A real ``data``
+    size past the end under a real RIFF size is a truncated file: left to the reader to
+    refuse.
+    """
+    file_size = path.stat().st_size
+    with path.open("rb") as f:
+        head = f.read(12)
+        if len(head) < 12 or head[:4] != b"RIFF" or head[8:] != b"WAVE":
+            return None
+        riff_placeholder = struct.unpack("<I", head[4:8])[0] in WAV_PLACEHOLDER_SIZES
+        frame_bytes = 0
+        offset = 12
+        while offset + 8 <= file_size:
+            f.seek(offset)
+            chunk_id, chunk_size = struct.unpack("<4sI", f.read(8))
+            body = offset + 8
+            if chunk_id == b"fmt " and chunk_size >= 16:
+                frame_bytes = struct.unpack("<12xH2x", f.read(16))[0]  # block align
+            elif chunk_id == b"data":
+                present = file_size - body
+                to_end = chunk_size in WAV_PLACEHOLDER_SIZES or (
+                    riff_placeholder and chunk_size > present
+                )
+                if not (to_end or riff_placeholder) or (to_end and frame_bytes == 0):
+                    return None
+                f.seek(0)
+                raw = bytearray(f.read())
+                if to_end:
+                    data_bytes = present - present % frame_bytes
+                    del raw[body + data_bytes :]
+                    raw[body - 4 : body] = struct.pack("<I", data_bytes)
+                raw[4:8] = struct.pack("<I", len(raw) - 8)
+                return io.BytesIO(bytes(raw))
+            offset = body + chunk_size + (chunk_size & 1)
+    return None
+
+
 def _read_wav(path: Path, sample_rate_hz: float | None) -> tuple[np.ndarray, float]:
     from scipy.io import wavfile
 
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         try:
-            rate, data = wavfile.read(path)
+            repaired = _wav_with_real_sizes(path)
+            rate, data = wavfile.read(path if repaired is None else repaired)
         except (ValueError, EOFError, OSError) as exc:
             raise InputError(str(path), f"cannot decode as WAV: {exc}") from None
         except Exception as exc:  # struct.error and friends on a cut header
