@@ -80,6 +80,17 @@ def test_set_dotted_axis_name() -> None:
     assert cfg.axes[0].path == "friction.mu_s"
 
 
+def test_a_named_axis_swept_by_its_dotted_path_gets_the_named_axis_name() -> None:
+    short = sweep_from_mapping({"grid": {"bow_speed": {"values": [0.1, 0.2]}}})
+    dotted = sweep_from_mapping({"grid": {"gesture.bow_speed_m_s": {"values": [0.1, 0.2]}}})
+    assert [(a.name, a.path) for a in dotted.axes] == [("bow_speed", "gesture.bow_speed_m_s")]
+    assert dotted.sha256() == short.sha256()  # the same store
+    data: dict = {"grid": {"force": {"values": [0.5]}}}
+    apply_overrides(data, ["grid.gesture.beta.values=[0.1]", "grid.gesture.accel_m_s2.num=1"])
+    data["grid"]["gesture.accel_m_s2"].update(start=1.0, stop=1.0)
+    assert [a.name for a in sweep_from_mapping(data).axes] == ["force", "beta", "accel"]
+
+
 @pytest.mark.parametrize(
     ("override", "key"),
     [

@@ -822,6 +822,9 @@ AXIS_PATHS = {
     "accel": "gesture.accel_m_s2",
     "bow_speed": "gesture.bow_speed_m_s",
 }
+#: Config path -> store coordinate name of the four named axes (their dotted path, swept as
+#: ``[grid."gesture.beta"]``, makes the same coordinate as ``[grid.beta]``).
+AXIS_NAMES = {path: name for name, path in AXIS_PATHS.items()}
 
 
 @dataclass(frozen=True)
@@ -937,7 +940,7 @@ def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
             sim.replace_path(path, v)
         except InputError as exc:
             raise InputError(key, f"value {v:g} is invalid: {exc}") from None
-    return Axis(name=name, path=path, values=vals)
+    return Axis(name=AXIS_NAMES.get(path, name), path=path, values=vals)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1159,12 +1162,13 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     grid = data.get("grid", {})
     _require(isinstance(grid, Mapping) and len(grid) > 0, "grid", "a sweep needs [grid.<name>]")
     axes = tuple(_axis_from_table(name, table, sim) for name, table in grid.items())
+    written = list(grid)  # an axis's name as the config gives it, for messages
     for i, a in enumerate(axes):
-        for b in axes[:i]:
+        for j, b in enumerate(axes[:i]):
             if b.path == a.path:
                 raise InputError(
-                    f"grid.{a.name}",
-                    f"sweeps {a.path}, as grid.{b.name} does: one axis per parameter",
+                    f"grid.{written[i]}",
+                    f"sweeps {a.path}, as grid.{written[j]} does: one axis per parameter",
                 )
     cells = math.prod(len(a.values) for a in axes)
     _require(
