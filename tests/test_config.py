@@ -72,6 +72,22 @@ def test_set_overrides_values_and_grid(sweep_file: Path) -> None:
     assert cfg.sha256() != plain.sha256()
 
 
+def test_set_switches_an_axis_between_values_and_a_range(sweep_file: Path) -> None:
+    # the file gives grid.force as start/stop/num/spacing and grid.beta as values
+    cfg = load_sweep_config(sweep_file, ["grid.force.values=[0.1, 0.5]"])
+    assert cfg.axes[0].values == (0.1, 0.5)
+    with pytest.raises(InputError, match=r"grid\.beta\.num: is required"):
+        load_sweep_config(sweep_file, ["grid.beta.start=0.1", "grid.beta.stop=0.2"])
+    sets = ["grid.beta.start=0.1", "grid.beta.stop=0.2", "grid.beta.num=2"]
+    assert load_sweep_config(sweep_file, sets).axes[1].values == (0.1, 0.2)
+    # both forms among the --set strings, or in the file, stay an error
+    with pytest.raises(InputError, match=r"^--set: grid\.force: give either values or"):
+        load_sweep_config(sweep_file, ["grid.force.values=[0.1]", "grid.force.num=2"])
+    sweep_file.write_text(SWEEP.replace("values = [0.05, 0.1]", "values = [0.05]\nnum = 2"))
+    with pytest.raises(InputError, match=r"sweep\.toml: grid\.beta: give either values"):
+        load_sweep_config(sweep_file, ["grid.beta.values=[0.1]"])
+
+
 def test_set_dotted_axis_name() -> None:
     data: dict = {}
     apply_overrides(data, ["grid.friction.mu_s.values=[0.6, 0.9]"])
