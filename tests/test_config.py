@@ -118,10 +118,10 @@ def test_a_named_axis_swept_by_its_dotted_path_gets_the_named_axis_name() -> Non
         ("simulation.early_stop_periods=5", "simulation.early_stop_periods"),
         ("simulation.early_stop_periods=15.5", "simulation.early_stop_periods"),
         ("simulation.early_stop_periods=true", "simulation.early_stop_periods"),
-        ("string.rigid_at_dc=1", "string.rigid_at_dc: must be true or false"),
-        ("string.dc_corner_f0=0.01", "string.dc_corner_f0: must be between 0.05 and 4"),
+        ("string.rigid_at_dc=1", "--set string.rigid_at_dc=1: must be true or false"),
+        ("string.dc_corner_f0=0.01", "--set string.dc_corner_f0=0.01: must be between 0.05 and 4"),
         # 1.5 periods of the cello D: shorter than the classifier's steady window
-        ("gesture.duration_s=0.01", "gesture.duration_s: must span at least 10 periods"),
+        ("gesture.duration_s=0.01", "--set gesture.duration_s=0.01: must span at least 10 periods"),
         ("grid.gesture.force_n.values=[1.0]", "grid.gesture.force_n: sweeps gesture.force_n, as"),
     ],
 )
@@ -129,6 +129,20 @@ def test_errors_name_the_dotted_key(sweep_file: Path, override: str, key: str) -
     with pytest.raises(InputError) as info:
         load_sweep_config(sweep_file, [override])
     assert key in str(info.value)
+
+
+def test_a_bad_set_value_names_the_set_not_the_file(sweep_file: Path) -> None:
+    with pytest.raises(InputError) as info:
+        load_sweep_config(sweep_file, ["gesture.bow_speed_m_s=-1"])
+    assert str(info.value) == "--set gesture.bow_speed_m_s=-1: must be a finite number > 0"
+    with pytest.raises(InputError, match=r"^--set grid\.force\.values=\[-1\]: grid\.force: value"):
+        load_sweep_config(sweep_file, ["grid.force.values=[-1]"])
+    with pytest.raises(InputError, match=r"^--set gesture\.beta\.x=1: gesture\.beta: must be"):
+        load_config(overrides=["gesture.beta.x=1"])
+    # a bad value of the file still names the file, a --set of another key or not
+    sweep_file.write_text(SWEEP.replace("bow_speed_m_s = 0.1", "bow_speed_m_s = -1"))
+    with pytest.raises(InputError, match=r"sweep\.toml: gesture\.bow_speed_m_s: must be"):
+        load_sweep_config(sweep_file, ["gesture.beta=0.1"])
 
 
 def test_parse_set_reads_toml_values_and_refuses_garbage() -> None:
@@ -212,7 +226,7 @@ def test_a_q_outside_what_the_loss_model_allows_names_both_bounds() -> None:
     with pytest.raises(InputError) as err:
         load_config(overrides=["string.preset=violin_e", "string.q_ref=120"])
     text = str(err.value)
-    assert text.startswith("string.q_ref")
+    assert text.startswith("--set string.q_ref=120: ")
     assert "164.8" in text and "1517" in text  # 500 x 659.3/2000 and 500 x 2000/659.3
     # the bound moves with the string: the cello D accepts 120
     assert load_config(overrides=["string.q_ref=120"]).string.reference_q == 120.0
@@ -258,30 +272,30 @@ def test_an_acceleration_with_a_step_start_is_refused() -> None:
     [
         (
             ['friction.law="thermal"', "effects.thermal.enabled=true"],
-            "effects.thermal.enabled: the",
+            "effects.thermal.enabled=true: the",
         ),
-        (["friction.thermal.ambient_c=-300"], "ambient_c: must be finite and above absolute zero"),
+        (["friction.thermal.ambient_c=-300"], "ambient_c=-300: must be finite and above absolute"),
         (
             ["effects.torsion.enabled=true", "effects.torsion.q=2"],
-            "effects.torsion.q: must be >= 3",
+            "effects.torsion.q=2: must be >= 3",
         ),
         (
             ["effects.torsion.enabled=true", "effects.torsion.speed_ratio=137"],
-            r"speed_ratio: too large .* = 2 samples must be >= 3",
+            r"speed_ratio=137: too large .* = 2 samples must be >= 3",
         ),
         (
             [
                 "effects.bow_hair_compliance.enabled=true",
                 "effects.bow_hair_compliance.damping_kg_s=1e-3",
             ],
-            r"damping_kg_s: too small .* k dt / r = 1.1e\+03 must be <= 10",
+            r"damping_kg_s=1e-3: too small .* k dt / r = 1.1e\+03 must be <= 10",
         ),
         (
             [
                 "effects.bow_hair_compliance.enabled=true",
                 "effects.bow_hair_compliance.mass_kg=1e-5",
             ],
-            r"mass_kg: too light .* >= 0.000156 kg",
+            r"mass_kg=1e-5: too light .* >= 0.000156 kg",
         ),
     ],
 )

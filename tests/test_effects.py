@@ -311,7 +311,7 @@ def test_a_hair_mass_at_its_stability_floor_does_not_chatter(damping_kg_s):
     v = heavy.bow_velocity_m_s
     assert np.sqrt(np.mean(np.diff(v, 2) ** 2)) < 1.5 * np.sqrt(np.mean(np.diff(v) ** 2))
     assert classify_run(heavy).regime == classify_run(massless).regime
-    with pytest.raises(InputError, match="mass_kg: too light"):
+    with pytest.raises(InputError, match=r"mass_kg=[0-9.e-]+: too light"):
         cello_d(*common, f"{hair}.mass_kg={1.2 * damping_kg_s / FS}")
 
 

@@ -866,6 +866,15 @@ class SweepConfig:
 MAX_GRID_CELLS = 50_000_000
 
 
+def _require_one_form(key: str, table: Mapping[str, Any]) -> None:
+    """A grid axis table gives ``values`` or start/stop/num, not both."""
+    _require(
+        not ("values" in table and {"start", "stop", "num"} & set(table)),
+        key,
+        "give either values or start/stop/num, not both",
+    )
+
+
 def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
     key = f"grid.{name}"
     _require(isinstance(table, Mapping), key, "must be a table with start/stop/num or values")
@@ -885,12 +894,8 @@ def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
         key,
         "only numeric parameters can be swept",
     )
+    _require_one_form(key, table)
     if "values" in table:
-        _require(
-            not ({"start", "stop", "num"} & set(table)),
-            key,
-            "give either values or start/stop/num, not both",
-        )
         values = table["values"]
         _require(
             isinstance(values, list) and len(values) > 0,
@@ -1174,10 +1179,28 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(str(p), f"invalid TOML: {exc}") from None
 
 
-def _with_file(path: str | Path | None, fn: Any, *args: Any) -> Any:
+def _set_behind(key: str, overrides: Sequence[str]) -> tuple[str, str] | None:
+    """``(item, its KEY)`` of the last ``--set`` whose KEY is ``key``, lies under it or holds
+    it (``grid.force.values`` for ``grid.force``); None where no ``--set`` touched ``key``."""
+    for item in reversed(overrides):
+        set_key = item.split("=", 1)[0].strip()
+        if "=" in item and (
+            set_key == key or set_key.startswith(f"{key}.") or key.startswith(f"{set_key}.")
+        ):
+            return item.strip(), set_key
+    return None
+
+
+def _with_file(path: str | Path | None, fn: Any, *args: Any, overrides: Sequence[str] = ()) -> Any:
+    """``fn(*args)``; an InputError names the ``--set`` that gave the bad key, else the file."""
     try:
         return fn(*args)
     except InputError as exc:
+        behind = _set_behind(exc.source, overrides)
+        if behind is not None:
+            item, set_key = behind
+            rule = exc.rule if set_key == exc.source else f"{exc.source}: {exc.rule}"
+            raise InputError(f"--set {item}", rule, exc.location) from None
         if path is None or exc.source == str(path):
             raise
         raise InputError(f"{path}: {exc.source}", exc.rule, exc.location) from None
@@ -1203,8 +1226,8 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     data = read_toml(path) if path is not None else {}
     if path is not None:
         _paths_relative_to(data, path)
-    apply_overrides(data, overrides)
-    return _with_file(path, sim_from_mapping, data)  # type: ignore[no-any-return]
+    _with_file(None, apply_overrides, data, overrides, overrides=overrides)
+    return _with_file(path, sim_from_mapping, data, overrides=overrides)  # type: ignore[no-any-return]
 
 
 def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
@@ -1234,8 +1257,12 @@ def load_sweep_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepC
     """Load a sweep config file with ``--set`` overrides applied first."""
     data = read_toml(path)
     _paths_relative_to(data, path)
-    apply_overrides(data, overrides)
-    return _with_file(path, sweep_from_mapping, data)  # type: ignore[no-any-return]
+    grid = data.get("grid")
+    for name, table in grid.items() if isinstance(grid, dict) else ():
+        if isinstance(table, dict):  # before a --set switches the axis's form
+            _with_file(path, _require_one_form, f"grid.{name}", table)
+    _with_file(None, apply_overrides, data, overrides, overrides=overrides)
+    return _with_file(path, sweep_from_mapping, data, overrides=overrides)  # type: ignore[no-any-return]
 
 
 # --------------------------------------------------------------------------------------------

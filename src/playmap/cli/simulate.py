@@ -32,21 +32,30 @@ def simulate_command(
     """Simulate one bowing gesture, write its waveforms, print its classification."""
     from playmap.classify.regimes import classify_run
     from playmap.config import load_config
+    from playmap.errors import InputError
     from playmap.executor import ProgressBar
     from playmap.io.export import check_output_path, write_run
     from playmap.simulate import simulate
     from playmap.warmup import IDLE_NOTICE
 
     overrides = list(set_)
-    for key, value in (
-        ("gesture.force_n", force_n),
-        ("gesture.beta", beta),
-        ("gesture.bow_speed_m_s", bow_speed_m_s),
-        ("gesture.accel_m_s2", accel_m_s2),
+    options: dict[str, tuple[str, str]] = {}  # the --set made of an option -> key, option
+    for key, option, value in (
+        ("gesture.force_n", "--force-n", force_n),
+        ("gesture.beta", "--beta", beta),
+        ("gesture.bow_speed_m_s", "--bow-speed-m-s", bow_speed_m_s),
+        ("gesture.accel_m_s2", "--accel-m-s2", accel_m_s2),
     ):
         if value is not None:
             overrides.append(f"{key}={value!r}")
-    cfg = load_config(config, overrides)
+            options[f"--set {overrides[-1]}"] = key, f"{option} {value:g}"
+    try:
+        cfg = load_config(config, overrides)
+    except InputError as exc:
+        if exc.source not in options:
+            raise
+        key, option = options[exc.source]  # name the option the user gave, not a --set
+        raise InputError(key, exc.rule, option) from None
     check_output_path(out, overwrite=overwrite)
     # a bar of one run: the first run on a machine compiles the kernels for a minute or more,
     # which the bar's notice says rather than leaving the terminal silent
