@@ -145,6 +145,14 @@ def test_a_bad_set_value_names_the_set_not_the_file(sweep_file: Path) -> None:
         load_sweep_config(sweep_file, ["gesture.beta=0.1"])
 
 
+def test_an_unknown_table_of_a_sweep_config_lists_grid_and_sweep(sweep_file: Path) -> None:
+    known = "known here: effects, friction, gesture, grid, simulation, string, sweep"
+    with pytest.raises(InputError, match=f"^--set grd.force.num=3: grd: unknown key; {known}$"):
+        load_sweep_config(sweep_file, ["grd.force.num=3"])
+    with pytest.raises(InputError, match="known here: effects, friction, gesture, simulation, st"):
+        load_config(overrides=["grd.force.num=3"])  # a single run has no grid
+
+
 def test_parse_set_reads_toml_values_and_refuses_garbage() -> None:
     assert parse_set("a.b=1") == ("a.b", 1)
     assert parse_set("a=0.5") == ("a", 0.5)

@@ -1230,8 +1230,15 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     return _with_file(path, sim_from_mapping, data, overrides=overrides)  # type: ignore[no-any-return]
 
 
+#: Top-level tables of a sweep config beside a simulation config's.
+SWEEP_TABLES = ("grid", "sweep")
+
+
 def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     """Build a :class:`SweepConfig` from a raw mapping with a ``grid`` table."""
+    known = sorted({*_schema_of(SimConfig)[1], *SWEEP_TABLES})
+    for key in data:
+        _require(key in known, key, f"unknown key; known here: {', '.join(known)}")
     sim = sim_from_mapping(data)
     grid = data.get("grid", {})
     _require(isinstance(grid, Mapping) and len(grid) > 0, "grid", "a sweep needs [grid.<name>]")
