@@ -462,7 +462,7 @@ def test_outputs_that_would_clash_are_refused_and_nothing_is_overwritten(tmp_pat
     assert config.read_text() == "# an earlier result\n"
     assert (folder / "runs.csv").read_text() == manifest
     args = ["diagnose", str(folder), "--report", str(tmp_path / "r.md")]
-    args += ["--out-config", str(config)]
+    args += ["--out-config", str(config), "--overwrite"]  # the config exists: a clash all the same
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 2 and "give it a .json name" in result.output
     assert config.read_text() == "# an earlier result\n"
@@ -507,6 +507,30 @@ def test_f0_and_z0_on_the_command_line_win_over_instrument_toml_with_a_note(tmp_
     assert seen.get("f0_z0") == (150.0, 0.55), result.output
     notes = [line for line in result.stderr.splitlines() if "overrides" in line]
     assert notes == ["playmap: --f0-hz 150 overrides instrument.toml's string.f0_hz = 146.8"]
+
+
+@pytest.mark.parametrize("existing", ["r.json", "r.md", "r-regimes.png", "improved.toml"])
+def test_an_existing_output_is_refused_before_any_work_unless_overwrite(
+    tmp_path, monkeypatch, existing
+):
+    from typer.testing import CliRunner
+
+    from playmap.cli import app
+
+    folder = _two_runs(tmp_path)
+    _no_simulation(monkeypatch)
+    (tmp_path / existing).write_text("precious")
+    args = ["diagnose", str(folder), "--report", str(tmp_path / "r.json")]
+    args += ["--out-config", str(tmp_path / "improved.toml"), "--workers", "0"]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 2, result.output
+    (line,) = result.stderr.splitlines()
+    assert f"{str(tmp_path / existing)!r} exists; pass --overwrite to replace it" in line
+    assert (tmp_path / existing).read_text() == "precious"
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["session", existing])
+    # with --overwrite the work starts (here: the simulation stub)
+    result = CliRunner().invoke(app, [*args, "--overwrite"])
+    assert result.exit_code == 1 and "simulated before validating" in result.stderr
 
 
 def test_folds_below_two_are_refused_before_any_simulation(tmp_path, monkeypatch):

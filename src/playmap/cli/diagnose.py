@@ -94,6 +94,13 @@ def diagnose_command(
     ] = None,
     f0_hz: F0Option = None,
     z0_kg_s: Z0Option = None,
+    overwrite: Annotated[
+        bool,
+        typer.Option(
+            "--overwrite",
+            help="Replace an existing --report (and its summary and figures) or --out-config.",
+        ),
+    ] = False,
     quiet: Annotated[bool, typer.Option("--quiet", "-q", help="No progress output.")] = False,
 ) -> None:
     """Which missing physical effect explains a recorded session? Calibrate, search, report.
@@ -120,6 +127,7 @@ def diagnose_command(
         sample_rate_hz=model_rate_hz,
         f0_hz=f0_hz,
         z0_kg_s=z0_kg_s,
+        overwrite=overwrite,
     )
     draw_diagnosis(result)
     typer.echo(

@@ -38,6 +38,7 @@ from playmap.diagnose.report import (
     RunRecord,
     Trace,
     check_output_paths,
+    refuse_existing_outputs,
     write_report,
 )
 from playmap.diagnose.residual import (
@@ -384,6 +385,7 @@ def diagnose(
     budget: float = 1.0,
     f0_hz: float | None = None,
     z0_kg_s: float | None = None,
+    overwrite: bool = True,
 ) -> Report:
     """Diagnose a recorded-run session: which candidate effect explains the residual?
 
@@ -412,6 +414,8 @@ def diagnose(
     budget : scales the optimisers' iteration counts (1 = default; 0.05 to 100).
     f0_hz, z0_kg_s : nominal open-string fundamental (Hz) and impedance (kg/s) for a session
         whose ``instrument.toml`` does not give them; where given they win over the file's.
+    overwrite : replace existing outputs (report, summary, figures, ``out_config``); False
+        refuses them before any work, as the command line does without ``--overwrite``.
 
     Returns
     -------
@@ -435,6 +439,8 @@ def diagnose(
 
     show = progress and (sys.stderr.isatty() if bars is None else bars)
     _check_options(folds, seed, budget)
+    if not overwrite:
+        refuse_existing_outputs(report_path, out_config)
     fcfg = features or FeatureConfig()
     rcfg = residual or ResidualConfig()
     # refuses a bad session before any work

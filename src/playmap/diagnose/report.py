@@ -350,13 +350,10 @@ def figure_paths(report_path: str | Path) -> dict[str, Path]:
     }
 
 
-def check_output_paths(
-    report_path: str | Path, out_config: str | Path | None, inputs: Iterable[Path]
-) -> None:
-    """Refuse, before any work, outputs that would clash: the report, its Markdown summary,
-    its figures and ``out_config`` must be distinct files, none of them an existing folder,
-    below a file, or one of the session's ``inputs`` (manifest, instrument file, signals).
-    """
+def _output_paths(
+    report_path: str | Path, out_config: str | Path | None
+) -> dict[str, tuple[str, Path]]:
+    """Every file a diagnosis writes: what it is -> (the option that names it, its path)."""
     report = Path(report_path)
     named: dict[str, tuple[str, Path]] = {
         "report": ("report (--report)", report),
@@ -365,6 +362,25 @@ def check_output_paths(
     }
     if out_config is not None:
         named["config"] = ("out_config (--out-config)", Path(out_config))
+    return named
+
+
+def refuse_existing_outputs(report_path: str | Path, out_config: str | Path | None) -> None:
+    """Refuse, before any work, to replace a file that the report, its summary, its figures
+    or ``out_config`` would be written over (``--overwrite`` replaces them)."""
+    for what, (source, path) in _output_paths(report_path, out_config).items():
+        if path.is_file():  # an existing folder is refused by check_output_paths
+            raise InputError(source, f"{what} {str(path)!r} exists; pass --overwrite to replace it")
+
+
+def check_output_paths(
+    report_path: str | Path, out_config: str | Path | None, inputs: Iterable[Path]
+) -> None:
+    """Refuse, before any work, outputs that would clash: the report, its Markdown summary,
+    its figures and ``out_config`` must be distinct files, none of them an existing folder,
+    below a file, or one of the session's ``inputs`` (manifest, instrument file, signals).
+    """
+    named = _output_paths(report_path, out_config)
     protected = {q.resolve() for q in inputs}
     seen: dict[Path, str] = {}
     for what, (source, path) in named.items():
