@@ -153,6 +153,14 @@ def test_an_unknown_table_of_a_sweep_config_lists_grid_and_sweep(sweep_file: Pat
         load_config(overrides=["grd.force.num=3"])  # a single run has no grid
 
 
+def test_an_input_error_is_a_value_error() -> None:
+    from playmap.errors import PlaymapError
+
+    with pytest.raises(ValueError, match=r"gesture\.beta=0\.7: must be") as info:
+        load_config(overrides=["gesture.beta=0.7"])
+    assert isinstance(info.value, InputError) and isinstance(info.value, PlaymapError)
+
+
 def test_parse_set_reads_toml_values_and_refuses_garbage() -> None:
     assert parse_set("a.b=1") == ("a.b", 1)
     assert parse_set("a=0.5") == ("a", 0.5)

@@ -13,8 +13,10 @@ class PlaymapNote(UserWarning):
     file's); the command line prints it as one ``playmap: ...`` line on stderr."""
 
 
-class InputError(PlaymapError):
+class InputError(PlaymapError, ValueError):
     """Bad user input: a config key, a CLI option, a session file or row (CLI exit code 2).
+
+    Also a :class:`ValueError`, so that ``except ValueError`` catches it in Python code.
 
     Parameters
     ----------
