@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy.io import wavfile
 
-from playmap.errors import InputError
+from playmap.errors import InputError, PlaymapNote
 from playmap.io.session import read_manifest, read_session
 from playmap.testing import synthetic_helmholtz, write_session
 
@@ -85,6 +85,18 @@ def test_column_order_is_free_and_bom_is_accepted(tmp_path: Path):
     assert run.run_id == "x" and run.metadata == {"note": "hello"}
 
 
+def test_empty_column_names_are_kept_as_unnamed_metadata(tmp_path: Path):
+    # pandas to_csv() writes its index under an empty name; Excel leaves trailing ",,"
+    folder = write_session(tmp_path, runs3()[:2], sample_rate_hz=FS, duration_s=DUR)
+    path = folder / "runs.csv"
+    header, *rows = path.read_text().splitlines()
+    lines = [f",{header},unnamed_10,"] + [f"{k},{row},x," for k, row in enumerate(rows)]
+    path.write_text("\n".join(lines) + "\n")
+    a, b = read_session(folder).runs
+    assert (a.run_id, a.force_n, b.run_id) == ("a", 0.5, "b")
+    assert b.metadata == {"unnamed_0": "1", "take": "t2", "unnamed_10": "x", "unnamed_10_": ""}
+
+
 def test_windows_folder_separators_in_file_are_accepted(tmp_path: Path):
     folder = write_session(tmp_path, runs3()[:1], sample_rate_hz=FS, duration_s=DUR)
     (written,) = read_session(folder).runs
@@ -118,9 +130,13 @@ def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
     (folder / "instrument.toml").write_text(
         '[string]\nf0_hz = 146.8\nname = "cello D"\n[bow]\nhair = "horse"\n'
     )
-    s = read_session(folder, f0_hz=98.0, z0_kg_s=0.6)
-    assert s.f0_hz == 146.8  # the file wins; the argument only fills the gap
+    note = r"--f0-hz 98 overrides instrument.toml's string.f0_hz = 146.8"
+    with pytest.warns(PlaymapNote, match=note) as notes:
+        s = read_session(folder, f0_hz=98.0, z0_kg_s=0.6)
+    assert len(notes) == 1  # z0_kg_s only fills the gap
+    assert s.f0_hz == 98.0  # an explicit value wins over the file's, with a note
     assert s.z0_kg_s == 0.6
+    assert read_session(folder, f0_hz=146.8, z0_kg_s=0.6).f0_hz == 146.8  # same: no note
     assert s.instrument["bow"] == {"hair": "horse"}
     with pytest.raises(InputError, match=r"z0_kg_s is not given: put it under \[string\]"):
         read_session(folder)  # the file exists but lacks the key
@@ -326,6 +342,19 @@ def test_a_sample_rate_too_low_for_f0_is_refused_naming_the_run(tmp_path: Path):
 def test_a_recording_shorter_than_the_classifiers_window_is_refused(tmp_path: Path):
     # 60 ms of the cello D is 8.8 periods; the classifier judges the last 10
     folder = write_session(tmp_path, runs3()[:2], sample_rate_hz=FS, duration_s=0.06)
-    with pytest.raises(InputError, match=r"60.0 ms, 8.81 periods of f0 = 146.8 Hz.* 68 ms") as info:
+    with pytest.raises(InputError, match=r"60.0 ms, 8.81 periods of f0 = 146.8 Hz.* 69 ms") as info:
         read_session(folder)
     assert info.value.location == "runs.csv row 1, run 'a'"
+
+
+@pytest.mark.parametrize("duration_s", [0.045, 0.055, 0.068])
+def test_a_short_recording_is_told_the_larger_minimum_and_that_length_passes(
+    tmp_path: Path, duration_s: float
+):
+    # the format's 50 ms floor and the classifier's 10 periods (68.1 ms of the cello D):
+    # every short record hears the larger one, rounded up, and a record that long passes
+    folder = write_session(tmp_path, runs3()[:1], sample_rate_hz=FS, duration_s=duration_s)
+    with pytest.raises(InputError, match=r"so at least 69 ms is needed$"):
+        read_session(folder)
+    folder = write_session(tmp_path / "long", runs3()[:1], sample_rate_hz=FS, duration_s=0.069)
+    assert read_session(folder).runs[0].n_samples == round(FS * 0.069)

@@ -822,6 +822,9 @@ AXIS_PATHS = {
     "accel": "gesture.accel_m_s2",
     "bow_speed": "gesture.bow_speed_m_s",
 }
+#: Config path -> store coordinate name of the four named axes (their dotted path, swept as
+#: ``[grid."gesture.beta"]``, makes the same coordinate as ``[grid.beta]``).
+AXIS_NAMES = {path: name for name, path in AXIS_PATHS.items()}
 
 
 @dataclass(frozen=True)
@@ -863,6 +866,15 @@ class SweepConfig:
 MAX_GRID_CELLS = 50_000_000
 
 
+def _require_one_form(key: str, table: Mapping[str, Any]) -> None:
+    """A grid axis table gives ``values`` or start/stop/num, not both."""
+    _require(
+        not ("values" in table and {"start", "stop", "num"} & set(table)),
+        key,
+        "give either values or start/stop/num, not both",
+    )
+
+
 def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
     key = f"grid.{name}"
     _require(isinstance(table, Mapping), key, "must be a table with start/stop/num or values")
@@ -882,12 +894,8 @@ def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
         key,
         "only numeric parameters can be swept",
     )
+    _require_one_form(key, table)
     if "values" in table:
-        _require(
-            not ({"start", "stop", "num"} & set(table)),
-            key,
-            "give either values or start/stop/num, not both",
-        )
         values = table["values"]
         _require(
             isinstance(values, list) and len(values) > 0,
@@ -937,7 +945,7 @@ def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
             sim.replace_path(path, v)
         except InputError as exc:
             raise InputError(key, f"value {v:g} is invalid: {exc}") from None
-    return Axis(name=name, path=path, values=vals)
+    return Axis(name=AXIS_NAMES.get(path, name), path=path, values=vals)
 
 
 # --------------------------------------------------------------------------------------------
@@ -1097,11 +1105,62 @@ def parse_set(item: str) -> tuple[str, Any]:
     return key, value
 
 
+#: The keys of a grid axis given as a range; ``values`` is the other form.
+RANGE_KEYS = ("start", "stop", "num", "spacing")
+
+
+def _grid_axis_key(path: str) -> tuple[str, str] | None:
+    """``(axis, key)`` of a ``grid.<axis>.<key>`` path, as :func:`set_path` splits it."""
+    parts = path.split(".")
+    if parts[0] != "grid" or len(parts) < 3:
+        return None
+    return ".".join(parts[1:-1]), parts[-1]
+
+
+def _switch_axis_forms(
+    data: dict[str, Any], set_keys: Mapping[str, set[str]], file_keys: Mapping[str, set[str]]
+) -> None:
+    """A ``--set`` of an axis's ``values`` replaces the file's range (start/stop/num/spacing)
+    of that axis, and a ``--set`` of start/stop/num drops the file's ``values``: the override
+    switches the axis's form. Both forms among the ``--set`` strings, or both in the file,
+    stay an error (the file's is refused when the axis is read)."""
+    for axis, keys in set_keys.items():
+        by_range = keys & {"start", "stop", "num"}
+        if "values" in keys and by_range:
+            raise InputError(
+                "--set",
+                f"grid.{axis}: give either values or start/stop/num, not both "
+                f"(got values and {', '.join(sorted(by_range))})",
+            )
+        in_file = file_keys.get(axis, set())
+        if "values" in in_file and in_file & {"start", "stop", "num"}:
+            continue
+        table = data["grid"][axis]
+        drop = RANGE_KEYS if "values" in keys else ("values",) if by_range else ()
+        for key in drop:
+            if key not in keys:
+                table.pop(key, None)
+
+
 def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str, Any]:
-    """Apply ``--set KEY=VALUE`` strings to a raw TOML mapping (in place; also returned)."""
+    """Apply ``--set KEY=VALUE`` strings to a raw TOML mapping (in place; also returned).
+
+    A ``--set`` of a grid axis's ``values`` (or of its start/stop/num) replaces the other
+    form given in the mapping (see :func:`_switch_axis_forms`)."""
+    grid = data.get("grid")
+    file_keys = {
+        axis: set(table)
+        for axis, table in (grid.items() if isinstance(grid, dict) else ())
+        if isinstance(table, dict)
+    }
+    set_keys: dict[str, set[str]] = {}
     for item in overrides:
         key, value = parse_set(item)
         set_path(data, key, value)
+        axis_key = _grid_axis_key(key)
+        if axis_key is not None:
+            set_keys.setdefault(axis_key[0], set()).add(axis_key[1])
+    _switch_axis_forms(data, set_keys, file_keys)
     return data
 
 
@@ -1120,10 +1179,28 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(str(p), f"invalid TOML: {exc}") from None
 
 
-def _with_file(path: str | Path | None, fn: Any, *args: Any) -> Any:
+def _set_behind(key: str, overrides: Sequence[str]) -> tuple[str, str] | None:
+    """``(item, its KEY)`` of the last ``--set`` whose KEY is ``key``, lies under it or holds
+    it (``grid.force.values`` for ``grid.force``); None where no ``--set`` touched ``key``."""
+    for item in reversed(overrides):
+        set_key = item.split("=", 1)[0].strip()
+        if "=" in item and (
+            set_key == key or set_key.startswith(f"{key}.") or key.startswith(f"{set_key}.")
+        ):
+            return item.strip(), set_key
+    return None
+
+
+def _with_file(path: str | Path | None, fn: Any, *args: Any, overrides: Sequence[str] = ()) -> Any:
+    """``fn(*args)``; an InputError names the ``--set`` that gave the bad key, else the file."""
     try:
         return fn(*args)
     except InputError as exc:
+        behind = _set_behind(exc.source, overrides)
+        if behind is not None:
+            item, set_key = behind
+            rule = exc.rule if set_key == exc.source else f"{exc.source}: {exc.rule}"
+            raise InputError(f"--set {item}", rule, exc.location) from None
         if path is None or exc.source == str(path):
             raise
         raise InputError(f"{path}: {exc.source}", exc.rule, exc.location) from None
@@ -1149,22 +1226,30 @@ def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -
     data = read_toml(path) if path is not None else {}
     if path is not None:
         _paths_relative_to(data, path)
-    apply_overrides(data, overrides)
-    return _with_file(path, sim_from_mapping, data)  # type: ignore[no-any-return]
+    _with_file(None, apply_overrides, data, overrides, overrides=overrides)
+    return _with_file(path, sim_from_mapping, data, overrides=overrides)  # type: ignore[no-any-return]
+
+
+#: Top-level tables of a sweep config beside a simulation config's.
+SWEEP_TABLES = ("grid", "sweep")
 
 
 def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     """Build a :class:`SweepConfig` from a raw mapping with a ``grid`` table."""
+    known = sorted({*_schema_of(SimConfig)[1], *SWEEP_TABLES})
+    for key in data:
+        _require(key in known, key, f"unknown key; known here: {', '.join(known)}")
     sim = sim_from_mapping(data)
     grid = data.get("grid", {})
     _require(isinstance(grid, Mapping) and len(grid) > 0, "grid", "a sweep needs [grid.<name>]")
     axes = tuple(_axis_from_table(name, table, sim) for name, table in grid.items())
+    written = list(grid)  # an axis's name as the config gives it, for messages
     for i, a in enumerate(axes):
-        for b in axes[:i]:
+        for j, b in enumerate(axes[:i]):
             if b.path == a.path:
                 raise InputError(
-                    f"grid.{a.name}",
-                    f"sweeps {a.path}, as grid.{b.name} does: one axis per parameter",
+                    f"grid.{written[i]}",
+                    f"sweeps {a.path}, as grid.{written[j]} does: one axis per parameter",
                 )
     cells = math.prod(len(a.values) for a in axes)
     _require(
@@ -1179,8 +1264,12 @@ def load_sweep_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepC
     """Load a sweep config file with ``--set`` overrides applied first."""
     data = read_toml(path)
     _paths_relative_to(data, path)
-    apply_overrides(data, overrides)
-    return _with_file(path, sweep_from_mapping, data)  # type: ignore[no-any-return]
+    grid = data.get("grid")
+    for name, table in grid.items() if isinstance(grid, dict) else ():
+        if isinstance(table, dict):  # before a --set switches the axis's form
+            _with_file(path, _require_one_form, f"grid.{name}", table)
+    _with_file(None, apply_overrides, data, overrides, overrides=overrides)
+    return _with_file(path, sweep_from_mapping, data, overrides=overrides)  # type: ignore[no-any-return]
 
 
 # --------------------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""Exceptions that the command line maps to exit codes (bad input: 2, anything else: 1)."""
+"""Exceptions that the command line maps to exit codes (bad input: 2, anything else: 1), and
+the note (a warning) that it prints as one line."""
 
 from __future__ import annotations
 
@@ -7,8 +8,15 @@ class PlaymapError(Exception):
     """Base class of playmap's own errors (CLI exit code 1)."""
 
 
-class InputError(PlaymapError):
+class PlaymapNote(UserWarning):
+    """Something the user should know that is not an error (an explicit value replacing a
+    file's); the command line prints it as one ``playmap: ...`` line on stderr."""
+
+
+class InputError(PlaymapError, ValueError):
     """Bad user input: a config key, a CLI option, a session file or row (CLI exit code 2).
+
+    Also a :class:`ValueError`, so that ``except ValueError`` catches it in Python code.
 
     Parameters
     ----------

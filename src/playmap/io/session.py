@@ -13,6 +13,7 @@ from __future__ import annotations
 import csv
 import math
 import sys
+import warnings
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -26,7 +27,7 @@ else:  # pragma: no cover
     import tomli as tomllib
 
 from playmap.config import MIN_DURATION_PERIODS
-from playmap.errors import InputError
+from playmap.errors import InputError, PlaymapNote
 from playmap.io import signals
 from playmap.schema import MANIFEST_TO_STORE, MIN_SAMPLES_PER_PERIOD
 
@@ -202,6 +203,28 @@ def _header_hint(header: list[str], missing: list[str]) -> str:
     return ""
 
 
+def _name_unnamed_columns(header: list[str]) -> list[str]:
+    """The header with each empty column name replaced by ``unnamed_<k>`` (k: its 0-based
+    column position), so the column is kept as metadata like any unknown one.
+
+    pandas' ``to_csv()`` writes its index under an empty name and Excel leaves trailing
+    ``,,,``; the spec has files from other tools accepted and unknown columns kept. The
+    index may mean something to the user, so it is kept rather than dropped; metadata keys
+    must be unique and non-empty, hence the generated name. Where the header already has a
+    column of that name, ``_`` is appended until the name is free.
+    """
+    taken = set(header)
+    named: list[str] = []
+    for k, name in enumerate(header):
+        if not name:
+            name = f"unnamed_{k}"
+            while name in taken:
+                name += "_"
+            taken.add(name)
+        named.append(name)
+    return named
+
+
 def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, int, list[str]]]]:
     """Header and ``(row, line, cells)`` of a manifest; blank lines are skipped."""
     source = str(path)
@@ -226,10 +249,9 @@ def _read_rows(path: Path) -> tuple[list[str], list[tuple[int, int, list[str]]]]
         raise InputError(source, f"is not valid CSV: {exc}", f"line {reader.line_num}") from None
     if header is None:
         raise InputError(source, "is empty; it needs a header row and one row per run")
+    header = _name_unnamed_columns(header)
     seen: set[str] = set()
     for name in header:
-        if not name:
-            raise InputError(source, "header has an empty column name", "line 1")
         if name in seen:
             raise InputError(source, f"header repeats column {name!r}", "line 1")
         seen.add(name)
@@ -322,7 +344,9 @@ def _parse_run(
     )
 
 
-def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[RecordedRun, ...]:
+def read_manifest(
+    path: str | Path, *, check_signals: bool = True, min_duration_s: float = signals.MIN_DURATION_S
+) -> tuple[RecordedRun, ...]:
     """Read and validate a session's ``runs.csv`` (and, by default, every signal file).
 
     Parameters
@@ -331,7 +355,9 @@ def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[Reco
         Session folder (or the ``runs.csv`` inside it).
     check_signals
         Decode every signal once to check it (decodes, 1-D, non-empty, finite, at least
-        :data:`playmap.io.signals.MIN_DURATION_S` long); only its length and rate are kept.
+        ``min_duration_s`` long); only its length and rate are kept.
+    min_duration_s
+        Shortest signal accepted, s (default :data:`playmap.io.signals.MIN_DURATION_S`).
 
     Raises
     ------
@@ -356,7 +382,9 @@ def read_manifest(path: str | Path, *, check_signals: bool = True) -> tuple[Reco
         first_row[run.run_id] = row
         if check_signals:
             try:
-                info = signals.check_signal(run.file, run.sample_rate_hz, scale=run.scale)
+                info = signals.check_signal(
+                    run.file, run.sample_rate_hz, scale=run.scale, min_duration_s=min_duration_s
+                )
             except InputError as exc:
                 raise InputError(
                     exc.source,
@@ -394,33 +422,60 @@ def read_instrument(path: str | Path) -> dict[str, Any]:
 
 
 def _instrument_value(
-    instrument: Mapping[str, Any], toml: Path, key: str, fallback: float | None, option: str
-) -> float:
+    instrument: Mapping[str, Any], toml: Path, key: str, given: float | None, flag: str
+) -> tuple[float, str | None]:
+    """``key`` of ``[string]``: the caller's ``given`` value where there is one (an explicit
+    value is not dropped), else the file's. Returns the value and a note where ``given``
+    replaced a different value of the file (None otherwise)."""
     table = instrument.get("string", {})
     if not isinstance(table, Mapping):
         raise InputError(str(toml), "[string] must be a table", "string")
-    value = table.get(key)
-    source, where = str(toml), f"[string] {key}"
-    if value is None:
-        value = fallback
-        source, where = option, "argument"
-        if value is None and not toml.exists():
-            raise InputError(
-                str(toml),
-                f"does not exist, so {key} is not given: write it under [string] there "
-                f"or pass {option}",
-            )
-        if value is None:
-            raise InputError(
-                str(toml),
-                f"{key} is not given: put it under [string] in {INSTRUMENT} or pass {option}",
-                f"[string] {key}",
-            )
+    in_file = table.get(key)
+    option = f"{key} ({flag})"
+    if given is not None:
+        value, source, where = given, option, "argument"
+    elif in_file is not None:
+        value, source, where = in_file, str(toml), f"[string] {key}"
+    elif not toml.exists():
+        raise InputError(
+            str(toml),
+            f"does not exist, so {key} is not given: write it under [string] there "
+            f"or pass {option}",
+        )
+    else:
+        raise InputError(
+            str(toml),
+            f"{key} is not given: put it under [string] in {INSTRUMENT} or pass {option}",
+            f"[string] {key}",
+        )
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise InputError(source, f"{key} must be a number, got {value!r}", where)
     if not (math.isfinite(value) and value > 0):
         raise InputError(source, f"{key} must be a finite number > 0, got {value!r}", where)
-    return float(value)
+    note = None
+    if given is not None and in_file is not None and in_file != given:
+        note = f"{flag} {given:g} overrides {INSTRUMENT}'s string.{key} = {in_file!r}"
+    return float(value), note
+
+
+def _check_duration(run: RecordedRun, f0_hz: float, where: str) -> None:
+    """Refuse a signal shorter than the larger of the two minimums, stating that one: the
+    format's floor (:data:`playmap.io.signals.MIN_DURATION_S`) and the classifier's window
+    (it judges the steady state on the last :data:`MIN_DURATION_PERIODS` periods of f0)."""
+    window_s = MIN_DURATION_PERIODS / f0_hz
+    need_s = max(signals.MIN_DURATION_S, window_s)
+    if run.duration_s >= need_s:
+        return
+    lasts = f"signal lasts {run.duration_s * 1e3:.1f} ms"
+    if window_s < signals.MIN_DURATION_S:
+        rule = f"{lasts}; at least {signals.needed_ms(need_s)} ms is needed"
+    else:
+        rule = (
+            f"{lasts}, {run.duration_s * f0_hz:.3g} periods of f0 = {f0_hz:g} Hz; the "
+            f"classifier judges the steady state on the last {MIN_DURATION_PERIODS}, so at "
+            f"least {signals.needed_ms(need_s)} ms is needed"
+        )
+    raise InputError(str(run.file), rule, where)
 
 
 def read_session(
@@ -433,8 +488,9 @@ def read_session(
     path
         The session folder (holding ``runs.csv``, optionally ``instrument.toml``).
     f0_hz, z0_kg_s
-        Nominal open-string fundamental (Hz) and impedance (kg/s), used where
-        ``instrument.toml`` does not give them (the file's values take precedence).
+        Nominal open-string fundamental (Hz) and impedance (kg/s). Where given they win over
+        ``instrument.toml``'s (a :class:`~playmap.errors.PlaymapNote` warning says which
+        different value they replaced); else the file must give them.
 
     Returns
     -------
@@ -456,9 +512,9 @@ def read_session(
         raise InputError(str(folder / "runs.csv"), "the session manifest runs.csv is missing")
     toml = folder / INSTRUMENT
     instrument = read_instrument(folder)
-    f0 = _instrument_value(instrument, toml, "f0_hz", f0_hz, "f0_hz (--f0-hz)")
-    z0 = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "z0_kg_s (--z0-kg-s)")
-    runs = read_manifest(folder)
+    f0, f0_note = _instrument_value(instrument, toml, "f0_hz", f0_hz, "--f0-hz")
+    z0, z0_note = _instrument_value(instrument, toml, "z0_kg_s", z0_kg_s, "--z0-kg-s")
+    runs = read_manifest(folder, min_duration_s=0.0)  # checked below, against f0 too
     for run in runs:
         where = f"{MANIFEST} row {run.row}, run {run.run_id!r}"
         per_period = run.signal_rate_hz / f0
@@ -470,14 +526,8 @@ def read_session(
                 f"{MIN_SAMPLES_PER_PERIOD}",
                 where,
             )
-        periods = run.duration_s * f0
-        if periods < MIN_DURATION_PERIODS:  # the classifier judges the last 10 periods
-            raise InputError(
-                str(run.file),
-                f"signal lasts {run.duration_s * 1e3:.1f} ms, {periods:.3g} periods of f0 = "
-                f"{f0:g} Hz; the classifier judges the steady state on the last "
-                f"{MIN_DURATION_PERIODS}, so at least {MIN_DURATION_PERIODS / f0 * 1e3:.0f} ms "
-                "is needed",
-                where,
-            )
+        _check_duration(run, f0, where)
+    for note in (f0_note, z0_note):  # only once the whole session is known to be good
+        if note is not None:
+            warnings.warn(note, PlaymapNote, stacklevel=2)
     return Session(path=folder, runs=runs, f0_hz=f0, z0_kg_s=z0, instrument=instrument)
