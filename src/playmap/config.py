@@ -1117,13 +1117,11 @@ def _grid_axis_key(path: str) -> tuple[str, str] | None:
     return ".".join(parts[1:-1]), parts[-1]
 
 
-def _switch_axis_forms(
-    data: dict[str, Any], set_keys: Mapping[str, set[str]], file_keys: Mapping[str, set[str]]
-) -> None:
+def _switch_axis_forms(data: dict[str, Any], set_keys: Mapping[str, set[str]]) -> None:
     """A ``--set`` of an axis's ``values`` replaces the file's range (start/stop/num/spacing)
     of that axis, and a ``--set`` of start/stop/num drops the file's ``values``: the override
-    switches the axis's form. Both forms among the ``--set`` strings, or both in the file,
-    stay an error (the file's is refused when the axis is read)."""
+    switches the axis's form. Both forms among the ``--set`` strings stay an error (both in
+    the file: :func:`load_sweep_config` refuses them before the overrides)."""
     for axis, keys in set_keys.items():
         by_range = keys & {"start", "stop", "num"}
         if "values" in keys and by_range:
@@ -1132,9 +1130,6 @@ def _switch_axis_forms(
                 f"grid.{axis}: give either values or start/stop/num, not both "
                 f"(got values and {', '.join(sorted(by_range))})",
             )
-        in_file = file_keys.get(axis, set())
-        if "values" in in_file and in_file & {"start", "stop", "num"}:
-            continue
         table = data["grid"][axis]
         drop = RANGE_KEYS if "values" in keys else ("values",) if by_range else ()
         for key in drop:
@@ -1147,12 +1142,6 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
 
     A ``--set`` of a grid axis's ``values`` (or of its start/stop/num) replaces the other
     form given in the mapping (see :func:`_switch_axis_forms`)."""
-    grid = data.get("grid")
-    file_keys = {
-        axis: set(table)
-        for axis, table in (grid.items() if isinstance(grid, dict) else ())
-        if isinstance(table, dict)
-    }
     set_keys: dict[str, set[str]] = {}
     for item in overrides:
         key, value = parse_set(item)
@@ -1160,7 +1149,7 @@ def apply_overrides(data: dict[str, Any], overrides: Sequence[str]) -> dict[str,
         axis_key = _grid_axis_key(key)
         if axis_key is not None:
             set_keys.setdefault(axis_key[0], set()).add(axis_key[1])
-    _switch_axis_forms(data, set_keys, file_keys)
+    _switch_axis_forms(data, set_keys)
     return data
 
 
