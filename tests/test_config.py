@@ -341,3 +341,11 @@ def test_numpy_scalars_are_config_values() -> None:
         ).simulation.early_stop_periods
         == 15
     )
+
+
+def test_one_override_string_is_one_override_not_its_letters() -> None:
+    # a notebook's overrides="gesture.force_n=1.5" was read letter by letter
+    # ("--set: 'g' must look like KEY=VALUE")
+    assert load_config(overrides="gesture.force_n=1.5").gesture.force_n == 1.5
+    smoke = Path(__file__).resolve().parents[1] / "configs" / "smoke.toml"
+    assert len(load_sweep_config(smoke, overrides="grid.force.num=3").axes[0].values) == 3

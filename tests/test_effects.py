@@ -68,6 +68,14 @@ DISABLED_BUT_CHANGED = [
 ]
 
 
+def test_creep_is_refused_until_it_is_implemented():
+    # enabled, it ran the base model bit for bit, as if creep had been simulated
+    from playmap.errors import InputError
+
+    with pytest.raises(InputError, match=r"creep \(elastic pre-sliding\) is not implemented"):
+        cello_d("effects.creep.enabled=true")
+
+
 @pytest.mark.parametrize("law", ["hyperbolic", "thermal"])
 def test_disabled_effects_reproduce_the_base_model_bit_for_bit(law):
     base = simulate(

@@ -666,7 +666,8 @@ class ThermalEffect(ThermalParams):
 class CreepEffect:
     """Elastic pre-sliding: a tangential contact stiffness in series with the sticking contact.
 
-    ``stiffness_n_m`` (N/m, > 0). Not implemented in the kernel yet: enabling it has no effect.
+    ``stiffness_n_m`` (N/m, > 0). Not implemented in the kernel yet, so ``enabled = true`` is
+    refused: it ran the base model unchanged, as if the effect had been simulated.
     """
 
     SECTION: ClassVar[str] = "effects.creep"
@@ -675,6 +676,12 @@ class CreepEffect:
 
     def __post_init__(self) -> None:
         _positive(self.SECTION, stiffness_n_m=self.stiffness_n_m)
+        _require(
+            not self.enabled,
+            f"{self.SECTION}.enabled",
+            "creep (elastic pre-sliding) is not implemented yet; enabling it would simulate "
+            "the base model unchanged",
+        )
 
 
 EFFECT_NAMES = (
@@ -1168,6 +1175,14 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(str(p), f"invalid TOML: {exc}") from None
 
 
+def _override_list(overrides: Sequence[str] | str) -> tuple[str, ...]:
+    """The ``--set`` strings as a tuple: one string is one override (a notebook's
+    ``overrides="gesture.force_n=1"`` was read letter by letter)."""
+    if isinstance(overrides, str):
+        return (overrides,)
+    return tuple(overrides)
+
+
 def _set_behind(key: str, overrides: Sequence[str]) -> tuple[str, str] | None:
     """``(item, its KEY)`` of the last ``--set`` whose KEY is ``key``, lies under it or holds
     it (``grid.force.values`` for ``grid.force``); None where no ``--set`` touched ``key``."""
@@ -1210,8 +1225,9 @@ def _paths_relative_to(data: dict[str, Any], path: str | Path) -> None:
         friction["table_csv"] = str(Path(path).parent / table)  # type: ignore[index]
 
 
-def load_config(path: str | Path | None = None, overrides: Sequence[str] = ()) -> SimConfig:
+def load_config(path: str | Path | None = None, overrides: Sequence[str] | str = ()) -> SimConfig:
     """Load a single-run config (TOML file, or defaults when ``path`` is None) with overrides."""
+    overrides = _override_list(overrides)
     data = read_toml(path) if path is not None else {}
     if path is not None:
         _paths_relative_to(data, path)
@@ -1249,8 +1265,9 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     return SweepConfig(sim=sim, axes=axes, raw=dict(data))
 
 
-def load_sweep_config(path: str | Path, overrides: Sequence[str] = ()) -> SweepConfig:
+def load_sweep_config(path: str | Path, overrides: Sequence[str] | str = ()) -> SweepConfig:
     """Load a sweep config file with ``--set`` overrides applied first."""
+    overrides = _override_list(overrides)
     data = read_toml(path)
     _paths_relative_to(data, path)
     grid = data.get("grid")
