@@ -186,6 +186,11 @@ def test_different_config_is_refused_unless_overwrite(tmp_path: Path) -> None:
     sweep(SMOKE, out, workers=0, cell_fn=toy_cell)
     with pytest.raises(InputError, match="different configuration"):
         sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.force.num=2"])
+    # and says what differs, not only two hashes
+    changed = ["grid.force.num=2", "friction.mu_s=0.9"]
+    rule = r"it differs in friction\.mu_s 0\.8 vs 0\.9; grid\.force\.values 3 values .* vs 2 values"
+    with pytest.raises(InputError, match=rule):
+        sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=changed)
     sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.force.num=2"], overwrite=True)
     assert xr.open_zarr(out)["regime"].shape == (2, 3)
 

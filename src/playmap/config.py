@@ -1097,6 +1097,28 @@ def dotted_items(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
+def config_differences(
+    a: Mapping[str, Any], b: Mapping[str, Any], *, skip: Sequence[str] = (), limit: int = 4
+) -> str:
+    """The values that differ between two configs (nested mappings, as a store records them)
+    by dotted key, as ``"friction.mu_s 0.8 vs 1"``; a list of values as its length and range
+    (``"grid.force.values 40 values 0.01-10 vs 20 values 0.01-10"``). Top-level tables named
+    in ``skip`` are left out; at most ``limit`` are listed, then a count; empty if none."""
+    fa = dotted_items({k: v for k, v in a.items() if k not in skip})
+    fb = dotted_items({k: v for k, v in b.items() if k not in skip})
+    keys = sorted(k for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k))
+
+    def text(v: Any) -> str:
+        if isinstance(v, (list, tuple)) and v and all(isinstance(x, (int, float)) for x in v):
+            return f"{len(v)} values {v[0]:.4g}-{v[-1]:.4g}"
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    parts = [f"{k} {text(fa.get(k))} vs {text(fb.get(k))}" for k in keys[:limit]]
+    if len(keys) > limit:
+        parts.append(f"and {len(keys) - limit} more")
+    return "; ".join(parts)
+
+
 def parse_set(item: str) -> tuple[str, Any]:
     """Parse one ``KEY=VALUE`` override; VALUE is read as a TOML value, else as a string."""
     if "=" not in item:

@@ -202,10 +202,12 @@ class ResultStore(ChunkLayout):
                 return cls(path), False
             if not overwrite:
                 old = str(existing.get("config_sha256", "?"))[:12]
+                differs = _recorded_config_differences(existing, template.attrs)
+                what = f"; it differs in {differs}" if differs else ""
                 raise InputError(
                     str(path),
                     f"holds a sweep of a different configuration (config_sha256 {old}... vs "
-                    f"{sha[:12]}..., schema_version {existing.get('schema_version')}); "
+                    f"{sha[:12]}..., schema_version {existing.get('schema_version')}{what}); "
                     "use --overwrite to replace it or choose another --out",
                 )
         _create(path, template, chunks=chunks, replace=existing is not None)
@@ -278,6 +280,20 @@ class ResultStore(ChunkLayout):
         self.attrs.update(update)
         zarr.consolidate_metadata(str(self.path))
         return dict(self.attrs)
+
+
+def _recorded_config_differences(old: dict[str, Any], new: dict[str, Any]) -> str:
+    """What differs between the configs two sets of store attributes record (``config_json``),
+    as :func:`playmap.config.config_differences` says it; empty where either has none."""
+    from playmap.config import config_differences
+
+    try:
+        a, b = json.loads(old["config_json"]), json.loads(new["config_json"])
+    except (KeyError, TypeError, ValueError):
+        return ""
+    if not (isinstance(a, dict) and isinstance(b, dict)):
+        return ""
+    return config_differences(a, b)
 
 
 def read_store_attrs(path: Path) -> dict[str, Any] | None:

@@ -136,27 +136,13 @@ def config_differences(a: xr.Dataset, b: xr.Dataset, *, limit: int = 4) -> str:
     """The model values that differ between two stores' recorded configs, as
     ``"friction.mu_s 0.8 vs 1"`` (the grids left out; at most ``limit``, then a count); empty
     where either store records no config."""
-    from playmap.config import dotted_items
+    from playmap import config
     from playmap.plot.schelleng import _config_mapping
 
-    def flat(ds: xr.Dataset) -> dict[str, Any] | None:
-        mapping = _config_mapping(dict(ds.attrs))
-        if mapping is None:
-            return None
-        return dotted_items({k: v for k, v in mapping.items() if k not in ("grid", "sweep")})
-
-    fa, fb = flat(a), flat(b)
+    fa, fb = _config_mapping(dict(a.attrs)), _config_mapping(dict(b.attrs))
     if fa is None or fb is None:
         return ""
-    keys = sorted(k for k in fa.keys() | fb.keys() if fa.get(k) != fb.get(k))
-
-    def text(v: Any) -> str:
-        return f"{v:.4g}" if isinstance(v, float) else str(v)
-
-    parts = [f"{k} {text(fa.get(k))} vs {text(fb.get(k))}" for k in keys[:limit]]
-    if len(keys) > limit:
-        parts.append(f"and {len(keys) - limit} more")
-    return "; ".join(parts)
+    return config.config_differences(fa, fb, skip=("grid", "sweep"), limit=limit)
 
 
 def _suptitle(fig: Any, what: str, labels: tuple[str, str], a: xr.Dataset, b: xr.Dataset) -> None:
