@@ -1259,6 +1259,28 @@ def test_a_loss_like_verdict_on_undeclared_losses_carries_a_caveat(best, declare
     assert _summary_report(best_effect=best).caveats == []
 
 
+def test_a_session_of_one_gesture_or_a_floor_of_one_pair_carries_a_caveat():
+    # a black-box user's five takes of one gesture printed "held-out error 0.2449 (in-sample
+    # 0.2449)", and one pair of takes was reported as the recordings' floor, without a word
+    from playmap.diagnose.report import RunRecord
+
+    def run(i: int, force_n: float) -> RunRecord:
+        return RunRecord(f"r{i}", force_n, 0.09, 0.1, 1.0, "helmholtz", "helmholtz",
+                         "helmholtz", 0.1, 0.1, {})  # fmt: skip
+
+    floor = {"error": 0.05, "error_se": None, "pairs": 1, "gestures": 1}
+    one = _summary_report(runs=[run(i, 1.0) for i in range(5)], noise={"takes_floor": floor})
+    caveats = one.as_dict()["caveats"]
+    assert len(caveats) == 2
+    assert "every run is a take of one gesture" in caveats[0]
+    assert "from 1 pair of takes only" in caveats[1]
+    assert "1 pair of 1 gesture)" in one.summary_markdown()
+    floor = {**floor, "pairs": 3, "gestures": 3}
+    many = _summary_report(runs=[run(i, 0.5 + i) for i in range(5)], noise={"takes_floor": floor})
+    assert many.caveats == []
+    assert "3 pairs of 3 gestures)" in many.summary_markdown()
+
+
 def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):
     """``rigid_at_dc = true`` under ``[string]``: the ends hold a static deflection, and how
     far they yield to it and how the loss splits between bridge and nut are fitted with the

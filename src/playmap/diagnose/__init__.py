@@ -490,7 +490,7 @@ def diagnose(
     if floor is not None:
         say(
             f"      takes of one gesture against each other: {floor.error:.4f} "
-            f"({floor.pairs} pairs of {floor.gestures} gestures, the recordings' own floor)"
+            f"({floor.pairs} pair(s) of {floor.gestures} gesture(s), the recordings' own floor)"
         )
 
     # takes of one gesture share a fold (make_folds)

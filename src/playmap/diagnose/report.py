@@ -141,8 +141,12 @@ class Report:
 
     @property
     def caveats(self) -> list[str]:
-        """Warnings about what the verdict rests on (:func:`loss_caveats`)."""
-        return loss_caveats(self.best_effect, self.settings.get("nominal_losses") or {})
+        """Warnings about what the verdict rests on (:func:`loss_caveats`,
+        :func:`design_caveats`)."""
+        return [
+            *loss_caveats(self.best_effect, self.settings.get("nominal_losses") or {}),
+            *design_caveats(self.runs, self.noise.get("takes_floor")),
+        ]
 
     def summary_markdown(self) -> str:
         """A short human-readable summary (Markdown)."""
@@ -279,6 +283,31 @@ class Report:
 LOSS_LIKE_EFFECTS = ("torsion", "bow_hair_compliance")
 
 
+#: Fewer pairs of takes than this make the recordings' floor a rough figure.
+MIN_FLOOR_PAIRS = 3
+
+
+def design_caveats(runs: list[RunRecord], floor: dict[str, Any] | None) -> list[str]:
+    """What the session's design leaves weak: every run a take of one gesture (the held-out
+    scores then say how a model repeats that gesture, not how it predicts another), and a
+    recordings' floor from fewer than :data:`MIN_FLOOR_PAIRS` pairs of takes."""
+    out = []
+    gestures = {(r.force_n, r.beta, r.bow_speed_m_s, r.accel_m_s2) for r in runs}
+    if len(runs) > 1 and len(gestures) == 1:
+        out.append(
+            "every run is a take of one gesture, so each candidate is scored on takes of the "
+            "gesture it was fitted to: the held-out errors say how well a model repeats it, "
+            "not how it predicts another. Record several forces or accelerations."
+        )
+    pairs = int(floor.get("pairs", 0)) if floor else 0
+    if 0 < pairs < MIN_FLOOR_PAIRS:
+        out.append(
+            f"the recordings' own floor comes from {pairs} pair{'s' if pairs > 1 else ''} of "
+            "takes only, a rough figure: the error left above it is no firmer than that."
+        )
+    return out
+
+
 def loss_caveats(best_effect: str, nominal_losses: dict[str, Any]) -> list[str]:
     """What a verdict rests on that the session did not say: a loss-like effect named where
     the string's Q at f0 (``q_first``) came from the model's default, not ``instrument.toml``.
@@ -314,9 +343,15 @@ def _floor_line(floor: dict[str, Any] | None) -> str:
     )
     return (
         f"- the recordings' own floor: {floor['error']:.4f}{spread} (takes of one gesture "
-        f"against each other, {floor['pairs']} pairs of {floor['gestures']} gestures): an "
+        f"against each other, {_count(floor['pairs'], 'pair')} of "
+        f"{_count(floor['gestures'], 'gesture')}): an "
         f"error near it is about as good as these recordings can show{left}"
     )
+
+
+def _count(n: int, noun: str) -> str:
+    """``"1 pair"``, ``"3 pairs"``."""
+    return f"{n} {noun}{'' if n == 1 else 's'}"
 
 
 def _fmt(v: Any) -> str:
