@@ -28,6 +28,21 @@ def test_simulate_writes_zarr_and_prints_the_regime(tmp_path):
     assert ds.sizes["time"] > 0
 
 
+def test_a_run_that_stops_early_says_so_and_can_run_whole(tmp_path):
+    # the waveform written was silently 0.2847 s of the 0.3 s asked for
+    out = tmp_path / "run.zarr"
+    result = _sim("--out", str(out), "--force-n", "1.2", "--beta", "0.0899")
+    n = xr.open_zarr(out).sizes["time"]
+    assert n < 0.3 * 88200
+    assert f"stopped early at {n / 88200:.4g} s of 0.3 s" in result.output
+    assert "simulation.early_stop=false" in result.output
+    whole = tmp_path / "whole.zarr"
+    args = ("--out", str(whole), "--force-n", "1.2", "--beta", "0.0899")
+    result = _sim(*args, "--set", "simulation.early_stop=false")
+    assert result.exit_code == 0 and "stopped early" not in result.output
+    assert xr.open_zarr(whole).sizes["time"] == round(0.3 * 88200)
+
+
 def test_simulate_wav_holds_the_bridge_force_in_newtons(tmp_path):
     out = tmp_path / "run.wav"
     assert _sim("--out", str(out), "--force-n", "1.2").exit_code == 0

@@ -74,6 +74,14 @@ def simulate_command(
     pre_text = (
         "never" if math.isnan(pre) else f"{pre:.1f} periods ({result.pre_helmholtz_s * 1e3:.1f} ms)"
     )
+    asked = max(1, int(round(cfg.gesture.duration_s * run.sample_rate_hz)))
+    if run.n_samples < asked:  # the waveform written is shorter than the gesture asked for
+        typer.echo(
+            f"playmap: the run stopped early at {run.n_samples / run.sample_rate_hz:.4g} s of "
+            f"{cfg.gesture.duration_s:g} s, its regime settled; --set "
+            "simulation.early_stop=false simulates the whole gesture",
+            err=True,
+        )
     typer.echo(
         f"regime: {result.regime.name}; slips per period: {result.slips_per_period:.2f}; "
         f"pre-Helmholtz: {pre_text}; wrote {out}"
