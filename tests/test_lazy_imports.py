@@ -47,6 +47,11 @@ def test_the_public_functions_stay_callable_whatever_was_imported_first():
         "print(callable(sweep), callable(diagnose), 'diagnose' in dir(playmap))\n"
         # the module's own names stay reachable through the package attribute
         "print(playmap.simulate.RECORD_MODES['bridge'], playmap.sweep.evaluate_cell.__name__)\n"
+        # a notebook's `playmap.sweep?` shows the module's docstring: it leads with the call's
+        "print(all(m.__doc__.startswith(f'Calling this module calls ``{n}(')\n"
+        "          and inspect.getdoc(getattr(m, n)) in m.__doc__ for m, n in (\n"
+        "          (playmap.simulate, 'simulate'), (playmap.sweep, 'sweep'),\n"
+        "          (playmap.classify, 'classify'), (playmap.diagnose, 'diagnose'))))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     lines = out.stdout.splitlines()
@@ -54,3 +59,4 @@ def test_the_public_functions_stay_callable_whatever_was_imported_first():
     assert lines[1] == "['bridge_force', 'sample_rate_hz', 'f0_hz']"
     assert lines[2] == "True True True"
     assert lines[3] == "2 evaluate_cell"
+    assert lines[4] == "True"
