@@ -806,3 +806,23 @@ def test_a_cluster_that_cannot_be_reached_leaves_no_store(tmp_path: Path, monkey
         with pytest.raises(InputError, match="cannot connect"):
             run(out)
         assert not out.exists(), label
+
+
+def test_a_small_sweep_is_cut_into_enough_chunks_to_survive_an_interrupt(tmp_path: Path) -> None:
+    """A chunk is written once all its cells are done; 600 cheap cells made one chunk by the
+    cost estimate alone, so a Ctrl-C kept nothing. At least 16 chunks (of 64 cells or more)."""
+    import zarr
+
+    from playmap.sweep import MIN_CHUNK_CELLS, MIN_CHUNKS
+
+    out = tmp_path / "s.zarr"
+    sweep(SMOKE, out, workers=0, cell_fn=toy_cell, overrides=["grid.force.num=200"])
+    chunks = zarr.open_group(str(out), mode="r")["regime"].chunks
+    cells = chunks[0] * chunks[1]
+    assert MIN_CHUNK_CELLS * 0.9 <= cells <= MIN_CHUNK_CELLS and chunks[1] == 3
+    assert math.ceil(200 / chunks[0]) >= 600 // MIN_CHUNK_CELLS  # 10 chunks, not 1
+    # a grid large enough keeps its estimate-sized chunks, at most 1/16 of it each
+    big = tmp_path / "big.zarr"
+    sweep(SMOKE, big, workers=0, cell_fn=toy_cell, overrides=["grid.force.num=2000"])
+    rows = zarr.open_group(str(big), mode="r")["regime"].chunks[0]
+    assert math.ceil(2000 / rows) >= MIN_CHUNKS

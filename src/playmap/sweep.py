@@ -47,6 +47,12 @@ ESTIMATED_S_PER_SAMPLE = 5e-8
 #: Chunks of a new store hold about this much work, s (by the estimate), capped below.
 TARGET_CHUNK_S = 6.0
 MAX_CHUNK_CELLS = 65536
+#: A new store has at least this many chunks (of at least MIN_CHUNK_CELLS cells) whatever the
+#: estimate says, so that an interrupted sweep keeps most of what it computed: a chunk is
+#: written once all its cells are done, and a 400-cell sweep was one chunk, lost whole to a
+#: Ctrl-C (the estimate runs several times low on short records).
+MIN_CHUNKS = 16
+MIN_CHUNK_CELLS = 64
 #: Largest batch handed to one worker, cells.
 MAX_BATCH_CELLS = 100_000
 #: Near the end of a sweep, batches shrink to a share of what is left (guided scheduling), so
@@ -464,6 +470,7 @@ def sweep_config(
     est_cell_s = grid.samples_per_cell() * ESTIMATED_S_PER_SAMPLE
     if chunk_cells is None:
         chunk_cells = int(min(MAX_CHUNK_CELLS, max(1, round(TARGET_CHUNK_S / est_cell_s))))
+        chunk_cells = min(chunk_cells, max(MIN_CHUNK_CELLS, math.ceil(grid.size / MIN_CHUNKS)))
     chunks = choose_chunks(grid.shape, chunk_cells)
     early_client = _early_client(out, grid.sha256(), workers, scheduler, overwrite)
 
