@@ -205,11 +205,17 @@ def test_sigkilled_cli_sweep_resumes_to_the_same_store(tmp_path: Path) -> None:
 def test_a_sigterm_to_the_cli_leaves_the_store_saying_what_is_on_disk(tmp_path: Path) -> None:
     """A batch system's time limit sends SIGTERM: the sweep stops as at Ctrl-C, so the store's
     counts match its done mask (they said 0 cells done of 100 written), and the exit code is
-    the shell's for a kill by SIGTERM."""
+    the shell's for a kill by SIGTERM. The child starts with SIGINT ignored, as a batch job
+    (or a CI runner's background job) does: SIGTERM must be caught all the same."""
     args = ["--set", "grid.force.num=8", "--set", "sweep.chunk_cells=1", "--workers", "0"]
     part = tmp_path / "part.zarr"
     cmd = [sys.executable, "-m", "playmap", "sweep", str(SMOKE), "--quiet", *args]
-    proc = subprocess.Popen([*cmd, "--out", str(part)], stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [*cmd, "--out", str(part)],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),
+    )
     kill_when_partly_done(proc, part, 24, timeout_s=120, sig=signal.SIGTERM)
     assert proc.returncode == 143
     assert "playmap: terminated (SIGTERM)" in proc.stderr.read()

@@ -47,8 +47,11 @@ def interrupt_guard() -> Iterator[None]:
     callback whose exceptions are ignored (distributed's garbage-collection hook, whose
     scheduler runs in this process for a local cluster), the interrupt is lost and the work
     goes on. The handler installed here also records it, and :func:`map_unordered` raises it
-    again at the next finished task. A no-op off the main thread, or where SIGINT is not
-    Python's default handler (ignored in a background job, or an application's own).
+    again at the next finished task. SIGTERM, whose default kills the process where it stands
+    (leaving a store's counts stale), raises :class:`Terminated` the same way. Each signal is
+    left alone where its handler is not the default (SIGINT is ignored in a background job,
+    such as a batch system's, where SIGTERM still comes; or an application set its own), and
+    the whole guard is a no-op off the main thread.
     """
     import signal
 
@@ -56,12 +59,12 @@ def interrupt_guard() -> Iterator[None]:
         yield
         return
     previous = signal.getsignal(signal.SIGINT)
-    if previous is not signal.default_int_handler:
-        yield
-        return
-    # SIGTERM's default kills the process where it stands, leaving a store's counts stale
+    catch_int = previous is signal.default_int_handler
     previous_term = signal.getsignal(signal.SIGTERM)
     catch_term = previous_term == signal.SIG_DFL
+    if not (catch_int or catch_term):
+        yield
+        return
 
     def handler(signum: int, frame: Any) -> None:
         if signum == signal.SIGTERM:
@@ -77,14 +80,16 @@ def interrupt_guard() -> Iterator[None]:
         if not (_INTERRUPTED.is_set() or isinstance(info.exc_value, KeyboardInterrupt)):
             unraisable(info)
 
-    signal.signal(signal.SIGINT, handler)
+    if catch_int:
+        signal.signal(signal.SIGINT, handler)
     if catch_term:
         signal.signal(signal.SIGTERM, handler)
     sys.unraisablehook = quiet_unraisable
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        if catch_int:
+            signal.signal(signal.SIGINT, previous)
         if catch_term:
             signal.signal(signal.SIGTERM, previous_term)
         sys.unraisablehook = unraisable
