@@ -1119,6 +1119,30 @@ def config_differences(
     return "; ".join(parts)
 
 
+def recorded_config(attrs: dict[str, Any]) -> dict[str, Any] | None:
+    """The config a store's attributes record, as a nested mapping: ``config_json`` (what a
+    sweep writes, its ``grid`` table included), a ``config`` mapping or JSON text, or
+    ``config_toml``; None where none of them reads as one."""
+    for key in ("config_json", "config"):
+        value = attrs.get(key)
+        if isinstance(value, dict):
+            return value
+        if isinstance(value, str) and value.strip():
+            try:
+                parsed = json.loads(value)
+            except json.JSONDecodeError:
+                continue
+            if isinstance(parsed, dict):
+                return parsed
+    value = attrs.get("config_toml")
+    if isinstance(value, str):
+        try:
+            return tomllib.loads(value)
+        except tomllib.TOMLDecodeError:
+            return None
+    return None
+
+
 def parse_set(item: str) -> tuple[str, Any]:
     """Parse one ``KEY=VALUE`` override; VALUE is read as a TOML value, else as a string."""
     if "=" not in item:

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from playmap import schema
+from playmap.config import config_differences, recorded_config
 from playmap.errors import InputError, PlaymapError
 
 #: Zarr format written. Format 2 is read by both zarr-python 2 and 3 (pyproject allows either).
@@ -202,7 +203,12 @@ class ResultStore(ChunkLayout):
                 return cls(path), False
             if not overwrite:
                 old = str(existing.get("config_sha256", "?"))[:12]
-                differs = _recorded_config_differences(existing, template.attrs)
+                old_config, new_config = recorded_config(existing), recorded_config(template.attrs)
+                differs = (
+                    config_differences(old_config, new_config)
+                    if old_config is not None and new_config is not None
+                    else ""
+                )
                 what = f"; it differs in {differs}" if differs else ""
                 raise InputError(
                     str(path),
@@ -280,20 +286,6 @@ class ResultStore(ChunkLayout):
         self.attrs.update(update)
         zarr.consolidate_metadata(str(self.path))
         return dict(self.attrs)
-
-
-def _recorded_config_differences(old: dict[str, Any], new: dict[str, Any]) -> str:
-    """What differs between the configs two sets of store attributes record (``config_json``),
-    as :func:`playmap.config.config_differences` says it; empty where either has none."""
-    from playmap.config import config_differences
-
-    try:
-        a, b = json.loads(old["config_json"]), json.loads(new["config_json"])
-    except (KeyError, TypeError, ValueError):
-        return ""
-    if not (isinstance(a, dict) and isinstance(b, dict)):
-        return ""
-    return config_differences(a, b)
 
 
 def read_store_attrs(path: Path) -> dict[str, Any] | None:

@@ -137,9 +137,9 @@ def config_differences(a: xr.Dataset, b: xr.Dataset, *, limit: int = 4) -> str:
     ``"friction.mu_s 0.8 vs 1"`` (the grids left out; at most ``limit``, then a count); empty
     where either store records no config."""
     from playmap import config
-    from playmap.plot.schelleng import _config_mapping
+    from playmap.config import recorded_config
 
-    fa, fb = _config_mapping(dict(a.attrs)), _config_mapping(dict(b.attrs))
+    fa, fb = recorded_config(dict(a.attrs)), recorded_config(dict(b.attrs))
     if fa is None or fb is None:
         return ""
     return config.config_differences(fa, fb, skip=("grid", "sweep"), limit=limit)

@@ -22,24 +22,17 @@ lines.
 
 from __future__ import annotations
 
-import json
 import math
-import sys
 from dataclasses import dataclass
 from typing import Any, NamedTuple
 
 import numpy as np
 import xarray as xr
 
-from playmap.schema import Regime
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
-
+from playmap.config import recorded_config
 from playmap.plot import regime_map
 from playmap.plot.style import RegimePalette
+from playmap.schema import Regime
 
 
 @dataclass(frozen=True)
@@ -122,27 +115,6 @@ class StoreParams:
         return ", ".join(parts)
 
 
-def _config_mapping(attrs: dict[str, Any]) -> dict[str, Any] | None:
-    for key in ("config_json", "config"):
-        value = attrs.get(key)
-        if isinstance(value, dict):
-            return value
-        if isinstance(value, str) and value.strip():
-            try:
-                parsed = json.loads(value)
-            except json.JSONDecodeError:
-                continue
-            if isinstance(parsed, dict):
-                return parsed
-    value = attrs.get("config_toml")
-    if isinstance(value, str):
-        try:
-            return tomllib.loads(value)
-        except tomllib.TOMLDecodeError:
-            return None
-    return None
-
-
 def bridge_resistance_kg_s(z0_kg_s: float, loss_np: float, bridge_share: float) -> float | None:
     """Dashpot resistance R, kg/s, whose reflection ``(R - Z0)/(R + Z0)`` equals the bridge's
     share of the round-trip loss ``exp(-share loss)``; None for a lossless bridge."""
@@ -163,7 +135,7 @@ def store_params(ds: xr.Dataset) -> StoreParams:
     from playmap.errors import InputError
 
     attrs = dict(ds.attrs)
-    data = _config_mapping(attrs)
+    data = recorded_config(attrs)
     fixed_speed = _scalar_coord(ds, "bow_speed")
     fixed_beta = _scalar_coord(ds, "beta")
     if data is None:
