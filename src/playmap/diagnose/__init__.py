@@ -38,6 +38,7 @@ from playmap.diagnose.report import (
     RunRecord,
     Trace,
     check_output_paths,
+    count_of,
     refuse_existing_outputs,
     write_report,
 )
@@ -490,7 +491,8 @@ def diagnose(
     if floor is not None:
         say(
             f"      takes of one gesture against each other: {floor.error:.4f} "
-            f"({floor.pairs} pair(s) of {floor.gestures} gesture(s), the recordings' own floor)"
+            f"({count_of(floor.pairs, 'pair')} of {count_of(floor.gestures, 'gesture')}, the "
+            "recordings' own floor)"
         )
 
     # takes of one gesture share a fold (make_folds)

@@ -302,7 +302,7 @@ def design_caveats(runs: list[RunRecord], floor: dict[str, Any] | None) -> list[
     pairs = int(floor.get("pairs", 0)) if floor else 0
     if 0 < pairs < MIN_FLOOR_PAIRS:
         out.append(
-            f"the recordings' own floor comes from {pairs} pair{'s' if pairs > 1 else ''} of "
+            f"the recordings' own floor comes from {count_of(pairs, 'pair')} of "
             "takes only, a rough figure: the error left above it is no firmer than that."
         )
     return out
@@ -343,13 +343,13 @@ def _floor_line(floor: dict[str, Any] | None) -> str:
     )
     return (
         f"- the recordings' own floor: {floor['error']:.4f}{spread} (takes of one gesture "
-        f"against each other, {_count(floor['pairs'], 'pair')} of "
-        f"{_count(floor['gestures'], 'gesture')}): an "
+        f"against each other, {count_of(floor['pairs'], 'pair')} of "
+        f"{count_of(floor['gestures'], 'gesture')}): an "
         f"error near it is about as good as these recordings can show{left}"
     )
 
 
-def _count(n: int, noun: str) -> str:
+def count_of(n: int, noun: str) -> str:
     """``"1 pair"``, ``"3 pairs"``."""
     return f"{n} {noun}{'' if n == 1 else 's'}"
 
