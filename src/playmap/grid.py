@@ -107,8 +107,14 @@ class SweepGrid:
     # -- cells --------------------------------------------------------------------------------
     def config_at(self, index: tuple[int, ...]) -> SimConfig:
         """The simulation config of the cell at ``index`` (validated)."""
-        config = self.base
-        for axis, i in zip(self.axes, index, strict=True):
+        return self._with_values(self.base, self.axes, index)
+
+    @staticmethod
+    def _with_values(
+        config: SimConfig, axes: tuple[Axis, ...], index: tuple[int, ...]
+    ) -> SimConfig:
+        """``config`` with each of ``axes`` set to its value at ``index`` (validated)."""
+        for axis, i in zip(axes, index, strict=True):
             config = config.replace_path(axis.path, axis.values[i])
         return config
 
@@ -124,22 +130,19 @@ class SweepGrid:
         axis, so a cell costs one ``replace_path``, not one per axis."""
         prefix_index: tuple[int, ...] | None = None
         prefix: SimConfig | InputError = self.base
-        last = self.axes[-1]
         for flat in flats:
             index = self.unravel(flat)
             if index[:-1] != prefix_index:
                 prefix_index = index[:-1]
                 try:
-                    prefix = self.base
-                    for axis, i in zip(self.axes[:-1], prefix_index, strict=True):
-                        prefix = prefix.replace_path(axis.path, axis.values[i])
+                    prefix = self._with_values(self.base, self.axes[:-1], prefix_index)
                 except InputError as exc:
                     prefix = exc
             if isinstance(prefix, InputError):
                 yield prefix
                 continue
             try:
-                config = prefix.replace_path(last.path, last.values[index[-1]])
+                config = self._with_values(prefix, self.axes[-1:], index[-1:])
             except InputError as exc:
                 yield exc
             else:
