@@ -35,6 +35,7 @@ def simulate_command(
     from playmap.errors import InputError
     from playmap.executor import ProgressBar
     from playmap.io.export import check_output_path, write_run
+    from playmap.physics.model import gesture_samples
     from playmap.simulate import simulate
     from playmap.warmup import IDLE_NOTICE
 
@@ -74,8 +75,9 @@ def simulate_command(
     pre_text = (
         "never" if math.isnan(pre) else f"{pre:.1f} periods ({result.pre_helmholtz_s * 1e3:.1f} ms)"
     )
-    asked = max(1, int(round(cfg.gesture.duration_s * run.sample_rate_hz)))
-    if run.n_samples < asked:  # the waveform written is shorter than the gesture asked for
+    if run.n_samples < gesture_samples(
+        cfg
+    ):  # the waveform written is shorter than the gesture asked for
         typer.echo(
             f"playmap: the run stopped early at {run.n_samples / run.sample_rate_hz:.4g} s of "
             f"{cfg.gesture.duration_s:g} s, its regime settled; --set "

@@ -97,6 +97,12 @@ def _dispersion(
     return design_dispersion(inharmonicity, period, f0, fs, excess_delay=excess_delay)
 
 
+def gesture_samples(config: SimConfig) -> int:
+    """Samples the gesture lasts (duration times sample rate, at least one): what a run
+    simulates unless early stopping ends it sooner."""
+    return max(1, int(round(config.gesture.duration_s * config.simulation.sample_rate_hz)))
+
+
 def prepare(config: SimConfig) -> KernelInputs:
     """Turn a validated config into kernel inputs (delays, filters, friction vectors, gesture)."""
     s = config.string
@@ -105,7 +111,7 @@ def prepare(config: SimConfig) -> KernelInputs:
     f0 = s.fundamental_hz
     z0 = s.impedance_kg_s
     period = fs / f0
-    n = max(1, int(round(g.duration_s * fs)))
+    n = gesture_samples(config)
     eff = config.effects
 
     share = s.bridge_loss_share
