@@ -381,3 +381,19 @@ def test_traceback_flag_shows_the_traceback(tmp_path):
     assert result.returncode != 0
     assert "Traceback" in result.stderr
     shutil.rmtree(tmp_path, ignore_errors=True)
+
+
+def test_input_error_survives_pickling():
+    """A worker's InputError reaches the driver whole, so the CLI can still print its one line."""
+    import pickle
+
+    from playmap.errors import InputError
+
+    for error in (
+        InputError("runs.csv", "must be > 0", "row 3"),
+        InputError("gesture.beta", "bad"),
+    ):
+        copy = pickle.loads(pickle.dumps(error))
+        assert type(copy) is InputError
+        assert (copy.source, copy.rule, copy.location) == (error.source, error.rule, error.location)
+        assert str(copy) == str(error)

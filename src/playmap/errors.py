@@ -35,3 +35,9 @@ class InputError(PlaymapError, ValueError):
         self.location = location
         where = self.source if location is None else f"{self.source} ({location})"
         super().__init__(f"{where}: {rule}")
+
+    def __reduce__(self):
+        # Rebuilt from its fields, so that it survives pickling: a Dask worker sends it back
+        # to the driver, which prints it as one line (the default would call __init__ with
+        # the message alone and fail).
+        return (type(self), (self.source, self.rule, self.location))
