@@ -277,3 +277,30 @@ def test_a_second_sweep_into_a_busy_store_is_refused(tmp_path: Path) -> None:
     finally:
         proc.kill()
         proc.wait(timeout=30)
+
+
+@pytest.mark.integration
+def test_ctrl_c_at_a_terminal_stops_a_local_cluster_sweep_in_one_line(tmp_path: Path) -> None:
+    """Ctrl-C at a terminal signals the whole process group, the local workers too: the sweep
+    stops with the driver's one line (exit 130), and no worker prints a traceback or logs its
+    cancelled task."""
+    args = ["--set", "grid.force.num=40", "--set", "sweep.chunk_cells=1", "--workers", "1"]
+    part = tmp_path / "part.zarr"
+    cmd = [sys.executable, "-m", "playmap", "sweep", str(SMOKE), *args, "--out", str(part)]
+    proc = subprocess.Popen(
+        cmd,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,  # its own group, as a terminal's foreground job
+        preexec_fn=_terminal_sigint,
+    )
+    deadline = time.monotonic() + 240
+    while done_cells(part) == 0 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the sweep ended before the interrupt"
+    os.killpg(proc.pid, signal.SIGINT)
+    _, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "playmap: interrupted" in stderr
+    assert "Traceback" not in stderr and "CancelledError" not in stderr, stderr

@@ -1,4 +1,5 @@
-"""Worker start-up: load playmap's compiled code in the background (a ``distributed`` preload).
+"""Worker start-up: load playmap's compiled code in the background (a ``distributed`` preload),
+and leave stopping to the driver.
 
 A fresh worker process spends about half a second before its first cell: importing playmap
 (numba, and the part of scipy it brings) and loading the kernels' machine code from numba's
@@ -12,6 +13,8 @@ early waits on the same import and compiler locks.
 from __future__ import annotations
 
 import contextlib
+import logging
+import signal
 import threading
 from typing import Any
 
@@ -43,9 +46,23 @@ def _warm_quietly() -> None:
         warm()
 
 
+def _not_a_cancelled_task(record: logging.LogRecord) -> bool:
+    # A task cancelled because the driver stops (Ctrl-C, an error) is logged as a WARNING
+    # with its coroutine's repr; the driver has already said why it stops.
+    return "ended with CancelledError" not in record.getMessage()
+
+
 def dask_setup(worker: Any) -> threading.Thread:
     """``distributed``'s preload hook: start :func:`warm` in a daemon thread (returned; the
-    hook's caller ignores it)."""
+    hook's caller ignores it), and make the worker ignore SIGINT.
+
+    Ctrl-C at a terminal reaches the whole process group, local workers included. The driver
+    stops the sweep and closes the cluster; a worker that took the signal itself would only
+    print its own KeyboardInterrupt traceback on the way out.
+    """
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+    logging.getLogger("distributed.worker.state_machine").addFilter(_not_a_cancelled_task)
     thread = threading.Thread(target=_warm_quietly, name="playmap-warmup", daemon=True)
     thread.start()
     return thread
