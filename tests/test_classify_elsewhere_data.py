@@ -22,6 +22,13 @@ def _truth() -> dict[str, str]:
     return {run_id: row["truth"] for run_id, row in _rows().items()}
 
 
+def _accepted(run_id: str) -> set[str]:
+    """The generator's label, and where the README says the motion reads either way, the other
+    reading (``truth_also``)."""
+    row = _rows()[run_id]
+    return {row["truth"], *filter(None, [row["truth_also"]])}
+
+
 @pytest.mark.parametrize("run_id", sorted(_truth()))
 def test_recordings_made_elsewhere_get_their_generators_label(run_id: str) -> None:
     session = read_session(SESSION)  # the unknown `truth` column is kept as metadata
@@ -35,7 +42,7 @@ def test_recordings_made_elsewhere_get_their_generators_label(run_id: str) -> No
         bow_speed_m_s=run.bow_speed_m_s,
         z0_kg_s=session.z0_kg_s,
     )
-    assert c.regime.name == _truth()[run_id]
+    assert c.regime.name in _accepted(run_id)
     assert abs(c.f0_estimated_hz / session.f0_hz - 1.0) < 0.01  # periodic at f0, not below
     periods = _rows()[run_id]["truth_pre_helmholtz_periods"]
     if periods:  # Guettler's measure, within a period of the generator's own count

@@ -98,8 +98,8 @@ class ClassifierConfig:
         bridge-force drop of a slip over the main drop follows its slid distance over the main
         slip's, so one fraction makes both paths count the same slips. Without the sliding
         speed the slip duration stands in for the distance.
-    subharmonic_margin : a slip pattern over p > 1 periods with a whole number (>= 2) of
-        slips per period is multiple slipping, not a subharmonic, when the signal repeats after
+    subharmonic_margin : a slip pattern over p > 1 periods with 2 or more slips per period
+        (on average) is multiple slipping, not a subharmonic, when the signal repeats after
         one period nearly as well as after p (its correlation at one period at most this much
         lower): 0.05. A disturbance near a subharmonic of f0 (50 Hz mains hum is 0.34 f0 of a
         cello D) jitters weak slips' times with a p-period cycle, while the string's own
@@ -351,16 +351,18 @@ def _judged_periodicity(
     """The judgement and its periodicity score (``signal`` against itself one pattern period
     earlier).
 
-    A subharmonic slip pattern of a whole number (>= 2) of slips per period is relabelled
-    double slip, with a one-period pattern, when ``signal`` repeats after one period within
-    ``config.subharmonic_margin`` of how well it repeats after the pattern's p periods."""
+    A subharmonic slip pattern of at least 2 slips per period is relabelled double slip, with
+    a one-period pattern, when ``signal`` repeats after one period within
+    ``config.subharmonic_margin`` of how well it repeats after the pattern's p periods. The
+    count need not be whole: main slips that repeat every period, with a secondary slip that
+    splits in two in some periods, fit 5 slips in 2 periods, but the motion does not repeat
+    only every second period."""
     whole = periodicity_score(
         signal, sample_rate_hz, judged.pattern_period_s, config.steady_periods
     )
     if judged.regime is not Regime.subharmonic or not math.isfinite(judged.f0_estimated_hz):
         return judged, whole
-    spp = judged.slips_per_period
-    if spp < 2.0 or abs(spp - round(spp)) > 1e-6:
+    if judged.slips_per_period < 2.0:
         return judged, whole
     period_s = 1.0 / judged.f0_estimated_hz
     one = periodicity_score(signal, sample_rate_hz, period_s, config.steady_periods)
