@@ -962,6 +962,43 @@ def sweep_session(
     )
 
 
+def classify_session(
+    source: str | Path, *, f0_hz: float | None = None, z0_kg_s: float | None = None
+) -> list[dict[str, Any]]:
+    """Classify every run of a recorded-run session folder here, without Dask or a store.
+
+    One dict per run, in manifest order: ``run_id``, ``file`` (the signal's path),
+    the manifest's ``force_n``, ``beta``, ``bow_speed_m_s`` and ``accel_m_s2`` (NaN for a
+    step start), then the values a session
+    store holds (the same classifier, :func:`evaluate_recorded`), with ``regime`` as its name,
+    and ``error``: why a run could not be classified (its regime is then ``failed``), else
+    ``""``. The session is validated first, as for :func:`sweep_session`; ``f0_hz`` and
+    ``z0_kg_s`` (Hz, kg/s), where given, win over ``instrument.toml``'s.
+    """
+    from playmap.io.session import read_session
+
+    session = read_session(source, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
+    if not session.runs:
+        raise InputError(str(session.path), "has no runs")
+    rows = []
+    for run in session.runs:
+        controls = _run_controls(run)
+        row: dict[str, Any] = {"run_id": run.run_id, "file": str(run.file), **controls}
+        try:
+            samples, rate = run.load_signal()
+            values = evaluate_recorded(samples, rate, session.f0_hz, session.z0_kg_s, controls)
+            error = ""
+        except Exception as exc:  # one bad run must not hide the others' labels
+            values = {name: schema.fill_value(name) for name in schema.VARIABLES}
+            error = f"{type(exc).__name__}: {exc}"
+        for name in schema.VARIABLES:
+            row[name] = values[name]
+        row["regime"] = schema.Regime(int(row["regime"])).name
+        row["error"] = error
+        rows.append(row)
+    return rows
+
+
 # ``playmap.sweep`` may be this module or the function (see :mod:`playmap._callable`)
 from playmap._callable import make_callable  # noqa: E402
 

@@ -27,7 +27,7 @@ def main(
 def _register() -> None:
     import importlib
 
-    for module in ("simulate", "sweep", "plot", "import_runs", "diagnose"):
+    for module in ("simulate", "sweep", "classify", "plot", "import_runs", "diagnose"):
         try:
             importlib.import_module(f"playmap.cli.{module}").register(app)
         except ModuleNotFoundError as exc:
