@@ -328,6 +328,23 @@ def test_sweep_refuses_a_foreign_folder(tmp_path):
     assert _digest(foreign) == before
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["sweep", str(SMOKE), "--workers", "0", "--out"],
+        ["simulate", "-c", str(SMOKE), "--out"],
+    ],
+)
+def test_an_out_path_below_a_file_is_bad_input(tmp_path, command):
+    """A typo that puts --out below an existing file: exit 2 and the file named, not exit 1
+    with mkdir's bare "File exists"; the file is left as it was."""
+    notes = tmp_path / "notes"
+    notes.write_text("mine\n")
+    suffix = "x.zarr" if command[0] == "sweep" else "x.wav"
+    _assert_one_line(_playmap(*command, str(notes / suffix)), "is a file, not a folder")
+    assert notes.read_text() == "mine\n"
+
+
 def test_sweep_refuses_another_config_without_overwrite(store):
     _assert_refused(
         ["sweep", str(SMOKE), "--out", str(store), "--set", "grid.force.num=4"],
@@ -378,8 +395,9 @@ def test_traceback_flag_shows_the_traceback(tmp_path):
     result = _playmap(
         "--traceback", "sweep", str(tmp_path / "nope.toml"), "--out", str(tmp_path / "s.zarr")
     )
-    assert result.returncode != 0
+    assert result.returncode == 2  # bad input's code, with the flag as without it
     assert "Traceback" in result.stderr
+    assert result.stderr.rstrip().splitlines()[-1].startswith("playmap: error: ")
     shutil.rmtree(tmp_path, ignore_errors=True)
 
 

@@ -81,13 +81,11 @@ def handle_errors(fn: F) -> F:
         except typer.Exit:
             raise
         except InputError as exc:
-            if STATE["traceback"]:
-                raise
+            _traceback_if_asked()
             print(f"playmap: error: {exc}", file=sys.stderr)
             raise typer.Exit(2) from None
         except OSError as exc:
-            if STATE["traceback"]:
-                raise
+            _traceback_if_asked()
             # disk full, unwritable or vanished paths: say which file and why, in one line
             where = exc.filename or "output"
             print(f"playmap: error: cannot use {where}: {exc.strerror or exc}", file=sys.stderr)
@@ -101,12 +99,20 @@ def handle_errors(fn: F) -> F:
             print("playmap: interrupted", file=sys.stderr)
             raise typer.Exit(130) from None
         except Exception as exc:
-            if STATE["traceback"]:
-                raise
+            _traceback_if_asked()
             print(f"playmap: error: {type(exc).__name__}: {exc}", file=sys.stderr)
             raise typer.Exit(1) from None
 
     return wrapper  # type: ignore[return-value]
+
+
+def _traceback_if_asked() -> None:
+    """With ``--traceback``, print the exception being handled; the exit code stays the
+    same (2 for bad input), so a script's handling does not change with the flag."""
+    if STATE["traceback"]:
+        import traceback
+
+        traceback.print_exc()
 
 
 def progress_enabled(quiet: bool) -> bool:

@@ -77,6 +77,9 @@ def check_output_path(path: str | Path, *, overwrite: bool = False) -> Path:
     if p.suffix.lower() not in WRITERS:
         raise InputError("--out", f"unknown suffix {p.suffix!r}; use {', '.join(WRITERS)}")
     if not p.parent.is_dir():
+        above = next((q for q in p.parents if q.is_file()), None)
+        if above is not None:
+            raise InputError("--out", f"{str(above)!r} is a file, not a folder")
         raise InputError("--out", f"folder {str(p.parent)!r} does not exist")
     if p.exists() or p.is_symlink():
         if not overwrite:

@@ -367,6 +367,9 @@ def writer_lock(path: str | Path) -> Iterator[Path]:
     two sweeps never write the same store at once.
     """
     path = Path(path)
+    above = next((p for p in path.parents if p.is_file()), None)
+    if above is not None:  # mkdir would fail with a bare "File exists"
+        raise InputError(str(path), f"{above} is a file, not a folder")
     path.parent.mkdir(parents=True, exist_ok=True)
     lock = path.parent / f".{path.name}.lock"
     me = f"{socket.gethostname()} {os.getpid()}"
