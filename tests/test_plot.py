@@ -428,7 +428,14 @@ def test_waveform_plot(tmp_path: Path):
 
 # ------------------------------------------------------------------ layering
 def test_plot_modules_read_datasets_only():
-    allowed = ("playmap.errors", "playmap.schema", "playmap.config", "playmap.plot")
+    # playmap.io.atomic only writes a figure whole (no store, no session)
+    allowed = (
+        "playmap.errors",
+        "playmap.schema",
+        "playmap.config",
+        "playmap.plot",
+        "playmap.io.atomic",
+    )
     for path in Path(__file__).parents[1].glob("src/playmap/plot/*.py"):
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.ImportFrom) and (node.module or "").startswith("playmap"):

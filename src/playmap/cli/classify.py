@@ -100,7 +100,9 @@ def format_table(rows: list[dict[str, Any]]) -> str:
 def _write_csv(out: Path, rows: list[dict[str, Any]]) -> None:
     import csv
 
-    with open(out, "w", newline="", encoding="utf-8") as f:
+    from playmap.io.atomic import replacing
+
+    with replacing(out) as partial, open(partial, "w", newline="", encoding="utf-8") as f:
         writer = csv.DictWriter(f, fieldnames=list(rows[0]), lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)

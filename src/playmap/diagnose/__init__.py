@@ -60,6 +60,7 @@ from playmap.diagnose.search import (
     run_search,
 )
 from playmap.errors import InputError
+from playmap.io import atomic
 from playmap.io.session import INSTRUMENT, MANIFEST
 
 __all__ = ["Report", "diagnose", "improved_sweep_toml"]
@@ -756,7 +757,7 @@ def diagnose(
     if out_config is not None:
         out = Path(out_config)
         out.parent.mkdir(parents=True, exist_ok=True)
-        out.write_text(report.improved_config_toml, encoding="utf-8")
+        atomic.write_text(out, report.improved_config_toml)
         report.paths["config"] = str(out)
     write_report(report, report_path)
     return report

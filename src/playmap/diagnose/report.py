@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 
 from playmap.errors import InputError
+from playmap.io import atomic
 
 __all__ = ["METRIC", "Report", "RunRecord", "Trace", "figure_paths", "write_report"]
 
@@ -445,6 +446,6 @@ def write_report(report: Report, report_path: str | Path) -> dict[str, Path]:
     report.paths.setdefault("summary", str(md))
     for name, fig in figure_paths(p).items():
         report.paths.setdefault(name, str(fig))
-    p.write_text(json.dumps(report.as_dict(), indent=2, allow_nan=False) + "\n", encoding="utf-8")
-    md.write_text(report.summary_markdown(), encoding="utf-8")
+    atomic.write_text(p, json.dumps(report.as_dict(), indent=2, allow_nan=False) + "\n")
+    atomic.write_text(md, report.summary_markdown())
     return {"report": p, "summary": md}

@@ -38,8 +38,13 @@ def save_figure(fig: Any, path: Path, *, dpi: float = DPI) -> None:
     edited. ``dpi`` sets raster formats (PNG)."""
     from matplotlib import rc_context
 
-    with rc_context({"pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "none"}):
-        fig.savefig(path, dpi=dpi)
+    from playmap.io.atomic import replacing
+
+    with (
+        rc_context({"pdf.fonttype": 42, "ps.fonttype": 42, "svg.fonttype": "none"}),
+        replacing(path) as partial,
+    ):
+        fig.savefig(partial, dpi=dpi)
 
 
 __all__ = ["FORMATS", "Diagram", "choose_diagram", "open_store", "plot_path", "plot_store"]

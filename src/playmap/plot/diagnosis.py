@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from playmap.plot import style
+from playmap.plot import save_figure, style
 
 __all__ = ["draw_diagnosis", "plot_regimes", "plot_residuals", "plot_waveforms"]
 
@@ -66,7 +66,7 @@ def plot_waveforms(report: Any, out: str | Path | None = None) -> Any:
     axes[0][0].legend(fontsize=8, loc="best")
     fig.suptitle(f"{report.session}: best effect {report.best_effect}", fontsize=10)
     if out is not None:
-        fig.savefig(out, dpi=110)
+        save_figure(fig, Path(out), dpi=110)
     return fig
 
 
@@ -132,7 +132,7 @@ def plot_regimes(report: Any, out: str | Path | None = None) -> Any:
     if xname == "accel" and any(math.isnan(r.accel_m_s2) for r in report.runs):
         fig.suptitle("step starts drawn at the left edge", fontsize=8)
     if out is not None:
-        fig.savefig(out, dpi=110)
+        save_figure(fig, Path(out), dpi=110)
     return fig
 
 
@@ -160,7 +160,7 @@ def plot_residuals(report: Any, out: str | Path | None = None) -> Any:
     ax.set_title("residual components: base model and candidates (held-out); * chosen", fontsize=9)
     ax.legend(fontsize=7, ncol=2)
     if out is not None:
-        fig.savefig(out, dpi=110)
+        save_figure(fig, Path(out), dpi=110)
     return fig
 
 

@@ -44,7 +44,7 @@ def plot_waveform(
     matplotlib.figure.Figure
         The figure (Agg canvas).
     """
-    from playmap.plot import check_format
+    from playmap.plot import check_format, save_figure
 
     force = np.asarray(bridge_force_n, dtype=np.float64)
     t_ms = (t0_s + np.arange(force.size) / sample_rate_hz) * 1e3
@@ -74,5 +74,5 @@ def plot_waveform(
     if out is not None:
         path = check_format(out)
         path.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(path, dpi=150)
+        save_figure(fig, path, dpi=150)
     return fig
