@@ -85,6 +85,9 @@ def test_template_store_layout_opens_with_plain_xarray(tmp_path: Path, grid: Swe
     assert len(ds["regime"].attrs["flag_values"]) == len(
         ds["regime"].attrs["flag_meanings"].split()
     )
+    comment = ds["regime"].attrs["comment"]  # a notebook reader learns what each name means
+    for name in ds["regime"].attrs["flag_meanings"].split():
+        assert f"{name}," in comment or f"{name} (" in comment, name
     assert not ds["done"].values.any()
     assert (ds["regime"].values == schema.REGIME_FILL).all()
     assert np.isnan(ds["pre_helmholtz_s"].values).all()

@@ -33,8 +33,13 @@ def regime_attrs() -> dict[str, Any]:
         "flag_values": [int(r) for r in Regime],
         "flag_meanings": " ".join(r.name for r in Regime),
         "units": "1",
-        "comment": "failed (-1) also marks a cell not computed yet: the done variable says "
-        "which, and failure why a computed cell has no result",
+        "comment": "judged on the last 10 nominal periods: no_stick_slip, fewer than 2 slips "
+        "(the string slides or sticks throughout); helmholtz, one slip per period; "
+        "double_slip, a repeating pattern of 2 or more slips per period (multiple slipping: "
+        "slips_per_period says how many); raucous, slips in no repeating pattern; "
+        "subharmonic, a pattern that repeats only every 2 or 3 periods. failed (-1) also "
+        "marks a cell not computed yet: the done variable says which, and failure why a "
+        "computed cell has no result",
     }
 
 
