@@ -332,7 +332,7 @@ def test_sweep_refuses_a_foreign_folder(tmp_path):
     "command",
     [
         ["sweep", str(SMOKE), "--workers", "0", "--out"],
-        ["simulate", "-c", str(SMOKE), "--out"],
+        ["simulate", "--out"],
     ],
 )
 def test_an_out_path_below_a_file_is_bad_input(tmp_path, command):

@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import pytest
 import xarray as xr
 from scipy.io import wavfile
@@ -149,12 +153,27 @@ def test_a_slow_first_run_says_it_is_compiling(tmp_path, monkeypatch):
     ],
 )
 def test_usage_errors_of_the_installed_command_are_one_line_exit_2(tmp_path, args, culprit):
-    import subprocess
-    import sys
-
     cmd = [sys.executable, "-m", "playmap", *args]
     out = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
     assert out.returncode == 2 and out.stdout == ""
     lines = out.stderr.splitlines()
     assert len(lines) == 1 and lines[0].startswith("playmap: error: ") and culprit in lines[0]
     assert not list(tmp_path.iterdir())  # nothing written
+
+
+def test_simulate_notes_what_a_single_run_ignores(tmp_path):
+    """A sweep config's [grid] and a --set that a gesture option replaces are not used by one
+    run: each gets a note on stderr, and the run uses the option's value."""
+    smoke = Path(__file__).resolve().parents[1] / "configs" / "smoke.toml"
+    out = tmp_path / "run.zarr"
+    args = ["--force-n", "0.9", "--set", "gesture.force_n=2", "--set", "grid.force.num=3"]
+    done = subprocess.run(
+        [sys.executable, "-m", "playmap", "simulate", "-c", str(smoke), "--out", str(out), *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "[grid] ignored" in done.stderr
+    assert "--force-n 0.9 wins over --set gesture.force_n" in done.stderr
+    assert float(xr.open_zarr(out).bow_force.max()) == pytest.approx(0.9)

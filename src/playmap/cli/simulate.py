@@ -57,6 +57,7 @@ def simulate_command(
             raise
         key, option = options[exc.source]  # name the option the user gave, not a --set
         raise InputError(key, exc.rule, option) from None
+    _note_what_is_ignored(config, list(set_), options)
     check_output_path(out, overwrite=overwrite)
     # a bar of one run: the first run on a machine compiles the kernels for a minute or more,
     # which the bar's notice says rather than leaving the terminal silent
@@ -88,3 +89,34 @@ def simulate_command(
         f"regime: {result.regime.name}; slips per period: {result.slips_per_period:.2f}; "
         f"pre-Helmholtz: {pre_text}; wrote {out}"
     )
+
+
+def _note_what_is_ignored(
+    config: Path | None, sets: list[str], options: dict[str, tuple[str, str]]
+) -> None:
+    """A note on stderr for what a single run does not use: a sweep config's ``[grid]`` and
+    ``[sweep]`` tables (or their ``--set``), and a ``--set gesture.X`` that a gesture option
+    (``--force-n``...) replaces."""
+    import warnings
+
+    from playmap.config import SWEEP_TABLES, read_toml
+    from playmap.errors import PlaymapNote
+
+    keys = [item.split("=", 1)[0].strip() for item in sets]
+    tables = {k for k in read_toml(config) if k in SWEEP_TABLES} if config is not None else set()
+    tables |= {k.split(".", 1)[0] for k in keys if k.split(".", 1)[0] in SWEEP_TABLES}
+    if tables:
+        names = " and ".join(f"[{t}]" for t in sorted(tables))
+        warnings.warn(
+            PlaymapNote(
+                f"simulate runs one gesture: {names} ignored; it is the config's gesture "
+                "values, or --force-n, --beta, --bow-speed-m-s and --accel-m-s2"
+            ),
+            stacklevel=2,
+        )
+    for key, option in options.values():
+        if key in keys:
+            warnings.warn(
+                PlaymapNote(f"{option} wins over --set {key}"),
+                stacklevel=2,
+            )
