@@ -18,7 +18,7 @@ from playmap.errors import InputError
 from playmap.plot import choose_diagram, plot_store, render
 from playmap.plot.guettler import acceptance_limits
 from playmap.plot.schelleng import bridge_resistance_kg_s, f_max_n, store_params
-from playmap.plot.style import REGIME_COLORS, regime_palette, use_log
+from playmap.plot.style import REGIME_COLORS, axis_label, regime_palette, use_log
 from playmap.schema import Regime, regime_attrs
 from playmap.testing import synthetic_result_dataset, synthetic_run_dataset
 
@@ -247,6 +247,41 @@ def test_run_scatter_places_runs_by_controls_and_marks_speeds():
     assert sorted(map(tuple, offsets)) == sorted([(0.05, 0.5), (0.1, 1.0), (0.15, 2.0), (0.1, 3.0)])
     labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
     assert "$v_b$ = 0.1 m/s" in labels and "$v_b$ = 0.2 m/s" in labels
+
+
+def test_run_scatter_puts_step_starts_in_a_column_right_of_the_accelerations():
+    """A session of step starts (accel NaN) and accelerated runs was drawn in manifest order;
+    now against the acceleration, the step starts in a column right of it, under their own
+    tick (no acceleration tick in it), so runs that differ only in acceleration stand apart."""
+    nan = math.nan
+    force = [0.4, 0.8, 0.6, 1.0, 1.4, 2.0]
+    ds = synthetic_run_dataset(force, [0.1] * 6, [0.1] * 6, [nan, nan, 1.0, 2.0, 1.5, 3.0])
+    ax = render(ds).axes[0]
+    assert ax.get_xlabel() == axis_label("accel")
+    points = np.concatenate([c.get_offsets() for c in ax.collections])
+    assert sorted(points[:, 1]) == sorted(force)  # every run drawn once
+    accelerated = {(f, a) for a, f in points if a <= 3.0}
+    assert accelerated == {(0.6, 1.0), (1.0, 2.0), (1.4, 1.5), (2.0, 3.0)}
+    step_x = {a for a, f in points if f in (0.4, 0.8)}
+    assert len(step_x) == 1 and step_x.pop() > 3.0
+    ticks = dict(zip(ax.get_xticks(), (t.get_text() for t in ax.get_xticklabels()), strict=True))
+    column = max(ticks)
+    assert ticks[column] == "step\nstart" and column == points[points[:, 1] == 0.4, 0][0]
+    assert all(t <= 3.0 for t in ticks if t != column)
+
+
+def test_step_starts_beside_a_varied_beta_get_a_marker_of_their_own():
+    nan = math.nan
+    beta = [0.05, 0.1, 0.05, 0.1, 0.15, 0.15]
+    ds = synthetic_run_dataset([0.4] * 6, beta, [0.1] * 6, [nan, nan, 1.0, 2.0, nan, 2.0])
+    fig = render(ds)
+    ax = fig.axes[0]
+    assert ax.get_xlabel() == axis_label("beta")
+    by_marker = [c.get_offsets() for c in ax.collections]
+    assert sum(len(o) for o in by_marker) == 6  # none hidden
+    assert sorted(by_marker[-1][:, 0]) == [0.05, 0.1, 0.15]  # the step starts, by beta
+    labels = [t.get_text() for leg in fig.legends for t in leg.get_texts()]
+    assert labels[-3:] == ["$a$ = 1 m/s²", "$a$ = 2 m/s²", "step start"]
 
 
 def test_undone_cells_are_blank_not_failed():

@@ -94,6 +94,10 @@ def draw_force_speed_lines(ax: Any, bow_speed_m_s: np.ndarray, params: Any) -> l
 # Recorded-run scatter
 # --------------------------------------------------------------------------------------------
 RUN_CONTROLS = ("beta", "accel", "bow_speed")
+#: Label of the runs with no acceleration (``accel`` NaN: the bow starts at full speed).
+STEP_START = "step start"
+#: Width of the step-start column right of the acceleration axis, a fraction of its span.
+STEP_COLUMN_FRACTION = 0.2
 
 
 def _distinct(values: np.ndarray) -> int:
@@ -101,16 +105,26 @@ def _distinct(values: np.ndarray) -> int:
     return int(np.unique(np.round(v, 12)).size)
 
 
+def _groups(name: str, values: np.ndarray) -> int | None:
+    """How many distinct values of control ``name`` the runs have, step starts (``accel``
+    NaN) counted as one more; None where the control is not known for every run."""
+    finite = np.isfinite(values)
+    if name == "accel" and finite.any():
+        return _distinct(values) + int(not finite.all())
+    return _distinct(values) if finite.all() else None
+
+
 def choose_run_axes(ds: xr.Dataset) -> tuple[str, str | None, list[str]]:
     """Pick the x control (other than force) for a run scatter, a control for marker shapes,
-    and notes. Only controls known for every run qualify for x."""
+    and notes. Only controls known for every run qualify, except that step starts (``accel``
+    NaN) are a value of their own beside accelerated runs."""
     candidates = []
     for name in RUN_CONTROLS:
         if name not in ds.coords:
             continue
-        v = np.asarray(ds[name].values, dtype=np.float64)
-        if np.isfinite(v).all() and _distinct(v) > 1:
-            candidates.append((name, _distinct(v)))
+        groups = _groups(name, np.asarray(ds[name].values, dtype=np.float64))
+        if groups is not None and groups > 1:
+            candidates.append((name, groups))
     notes: list[str] = []
     if not candidates:
         return "run", None, notes
@@ -123,12 +137,47 @@ def choose_run_axes(ds: xr.Dataset) -> tuple[str, str | None, list[str]]:
     return x, markers, notes
 
 
+def _step_column(accel_m_s2: np.ndarray, log: bool) -> tuple[float, float]:
+    """Where the step starts go: a column right of the largest acceleration (the same share
+    of the axis on log and linear scales). Returns the column's x and its left edge."""
+    t = np.log(accel_m_s2) if log else accel_m_s2
+    lo, hi = float(t.min()), float(t.max())
+    gap = STEP_COLUMN_FRACTION * (hi - lo) if hi > lo else 0.5 * (abs(hi) or 1.0)
+    back = np.exp if log else (lambda u: u)
+    return float(back(hi + gap)), float(back(hi + 0.5 * gap))
+
+
+def _mark_step_column(ax: Any, accel_m_s2: np.ndarray, column_x: float, edge_x: float) -> None:
+    """Shade the step-start column and keep the acceleration ticks out of it: it has one
+    tick of its own, labelled :data:`STEP_START`. Call after everything is drawn."""
+    left = ax.get_xlim()[0]
+    # as far right of the column as its left edge is left of it
+    right = column_x**2 / edge_x if ax.get_xscale() == "log" else 2 * column_x - edge_x
+    values = np.unique(accel_m_s2)
+    if values.size == 1:  # two columns, one acceleration and the step starts, as wide
+        left = 2 * values[0] - edge_x
+    ax.set_xlim(left, right)
+    for minor in (False, True):
+        axis_format = (ax.xaxis.get_minor_formatter if minor else ax.xaxis.get_major_formatter)()
+        ticks = [float(t) for t in ax.get_xticks(minor=minor) if left <= t < edge_x]
+        labels = [str(t) for t in axis_format.format_ticks(ticks)] if ticks else []
+        if values.size == 1:
+            ticks, labels = ([], []) if minor else ([float(values[0])], [f"{values[0]:g}"])
+        if not minor:
+            ticks, labels = [*ticks, column_x], [*labels, STEP_START.replace(" ", "\n")]
+        ax.set_xticks(ticks, labels, minor=minor)
+    ax.axvspan(edge_x, right, color="0.94", lw=0, zorder=0)
+    ax.axvline(edge_x, color="0.5", lw=0.8, ls="--", zorder=1)
+
+
 def draw_runs(
     ax: Any, ds: xr.Dataset, palette: RegimePalette, *, regime: np.ndarray | None = None
 ) -> tuple[set[int], list[Any]]:
     """Scatter the runs of a recorded-run store by control values, coloured by regime.
 
-    Returns the regime codes present and extra legend handles (marker shapes).
+    Step starts among accelerated runs (``accel`` NaN) go in a column of their own right of
+    the acceleration axis, or get a marker shape of their own. Returns the regime codes
+    present and extra legend handles (marker shapes).
     """
     from matplotlib.lines import Line2D
 
@@ -140,10 +189,15 @@ def draw_runs(
         if x == "run"
         else np.asarray(ds[x].values, dtype=np.float64)
     )
+    step = ~np.isfinite(xv)
+    column = None
     if x == "run":
         ax.set_xlabel("run (manifest order)")
     else:
-        style.set_axis(ax, "x", x, xv, ds[x].attrs)
+        log = style.set_axis(ax, "x", x, xv[~step], ds[x].attrs)
+        if step.any():
+            column = _step_column(xv[~step], log)
+            xv = np.where(step, column[0], xv)
     style.set_axis(ax, "y", "force", force, ds["force"].attrs)
     colors = [palette.color_of(c) for c in codes]
     handles: list[Any] = []
@@ -151,8 +205,14 @@ def draw_runs(
         ax.scatter(xv, force, c=colors, s=46, edgecolors="0.2", linewidths=0.5, zorder=3)
     else:
         mv = np.asarray(ds[marker_dim].values, dtype=np.float64)
-        for i, value in enumerate(np.unique(mv)):
-            sel = mv == value
+        finite = np.isfinite(mv)
+        groups = [
+            (mv == value, style.format_value(marker_dim, float(value)))
+            for value in np.unique(mv[finite])
+        ]
+        if not finite.all():
+            groups.append((~finite, STEP_START))
+        for i, (sel, label) in enumerate(groups):
             ax.scatter(
                 xv[sel],
                 force[sel],
@@ -163,16 +223,9 @@ def draw_runs(
                 linewidths=0.5,
                 zorder=3,
             )
-            handles.append(
-                Line2D(
-                    [],
-                    [],
-                    ls="",
-                    marker=MARKERS[i],
-                    color="0.4",
-                    label=style.format_value(marker_dim, float(value)),
-                )
-            )
+            handles.append(Line2D([], [], ls="", marker=MARKERS[i], color="0.4", label=label))
+    if column is not None:
+        _mark_step_column(ax, xv[~step], *column)
     for note in notes:
         ax.annotate(note, (0.01, 0.01), xycoords="axes fraction", fontsize=7, color="0.3")
     ax.grid(True, which="both", lw=0.3, color="0.85", zorder=0)
