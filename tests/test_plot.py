@@ -328,8 +328,17 @@ def test_compare_refuses_different_kinds():
     from playmap.plot.compare import render_compare
 
     g = synthetic_result_dataset({"force": F, "accel": A})
-    with pytest.raises(InputError, match="cannot compare a schelleng map"):
+    with pytest.raises(
+        InputError,
+        match=r"cannot compare a Schelleng diagram \(force x beta\) with a Guettler diagram "
+        r"\(force x accel\): compare two maps of the same kind",
+    ):
         render_compare(schelleng_ds(), g)
+    # "with a runs map over run/None"
+    runs = synthetic_run_dataset([0.5, 1.0], [0.1, 0.1], [0.1, 0.1], [1.0, 2.0])
+    with pytest.raises(InputError, match="a Guettler diagram") as err:
+        render_compare(g, runs)
+    assert "with a recorded-run store:" in err.value.rule and "None" not in err.value.rule
     other = synthetic_result_dataset({"force": F * 100, "beta": B})
     with pytest.raises(InputError, match="share no value of 'force'"):
         render_compare(schelleng_ds(), other)

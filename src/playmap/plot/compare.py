@@ -151,6 +151,25 @@ def _suptitle(fig: Any, what: str, labels: tuple[str, str], a: xr.Dataset, b: xr
     fig.suptitle(line + (f"\nmodels differ in: {differs}" if differs else ""), fontsize=10)
 
 
+#: Names of the diagrams, for messages.
+_DIAGRAM_NAMES = {
+    "schelleng": "a Schelleng diagram",
+    "guettler": "a Guettler diagram",
+    "force_speed": "a force-speed map",
+    "regime": "a regime map",
+}
+
+
+def describe(diagram: Any) -> str:
+    """A :class:`~playmap.plot.Diagram` in words: ``a Guettler diagram (force x accel)``,
+    ``a recorded-run store``."""
+    if diagram.kind == "runs":
+        return "a recorded-run store"
+    if diagram.kind == "strip" or diagram.y is None:
+        return f"a regime strip over {diagram.x}"
+    return f"{_DIAGRAM_NAMES.get(diagram.kind, 'a map')} ({diagram.y} x {diagram.x})"
+
+
 def render_compare(
     a: xr.Dataset, b: xr.Dataset, *, labels: tuple[str, str] = ("store", "compared store")
 ) -> Any:
@@ -171,8 +190,9 @@ def render_compare(
     if (da.kind, da.x, da.y) != (db.kind, db.x, db.y):
         raise InputError(
             "--compare",
-            f"cannot compare a {da.kind} map over {da.x}/{da.y} with a {db.kind} map over "
-            f"{db.x}/{db.y}",
+            f"cannot compare {describe(da)} with {describe(db)}: compare two maps of the same "
+            "kind over the same swept parameters, two recorded-run stores, or a recorded-run "
+            "store with a Schelleng diagram (force x beta)",
         )
     if da.panel is not None or db.panel is not None:
         raise InputError(
