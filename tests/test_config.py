@@ -343,6 +343,48 @@ def test_numpy_scalars_are_config_values() -> None:
     )
 
 
+def test_numpy_scalars_build_sections_as_python_numbers_and_bools_are_refused() -> None:
+    import dataclasses
+
+    import numpy as np
+
+    from playmap.config import (
+        FrictionConfig,
+        GestureConfig,
+        SimulationConfig,
+        StringConfig,
+        ThermalParams,
+        TorsionEffect,
+    )
+
+    gesture = GestureConfig(
+        force_n=np.float32(1.2), beta=np.float32(0.0899), bow_speed_m_s=np.float64(0.1)
+    )
+    assert gesture.force_n == float(np.float32(1.2)) and type(gesture.force_n) is float
+    assert type(gesture.beta) is float and type(gesture.bow_speed_m_s) is float
+    assert GestureConfig(force_n=np.int64(2)).force_n == 2
+    assert type(GestureConfig(force_n=np.int64(2)).force_n) is int
+    assert type(StringConfig(f0_hz=np.float32(146.8)).f0_hz) is float
+    assert type(TorsionEffect(q=np.int32(45)).q) is int
+    periods = SimulationConfig(early_stop_periods=np.int64(15)).early_stop_periods
+    assert type(periods) is int
+    modes = FrictionConfig(law="thermal", thermal=ThermalParams(diffusion_modes=np.int8(4)))
+    assert type(modes.thermal.diffusion_modes) is int
+    # the same config, hash and TOML as from Python floats (np.float64 was written to TOML as
+    # "np.float64(1.2)")
+    plain = dataclasses.replace(load_config(), gesture=GestureConfig(force_n=1.2))
+    numpy = dataclasses.replace(load_config(), gesture=GestureConfig(force_n=np.float64(1.2)))
+    assert numpy.to_toml() == plain.to_toml() and numpy.sha256() == plain.sha256()
+    with pytest.raises(InputError, match=r"^gesture\.force_n: must be a number, got True$"):
+        GestureConfig(force_n=True)
+    with pytest.raises(InputError, match=r"^gesture\.beta: must be a number, got np\.True_$"):
+        GestureConfig(beta=np.bool_(True))
+    with pytest.raises(InputError, match=r"^friction\.thermal\.diffusion_modes: must be an in"):
+        FrictionConfig(law="thermal", thermal=ThermalParams(diffusion_modes=True))
+    with pytest.raises(InputError, match=r"force_n=true: must be a number$"):
+        load_config(overrides=["gesture.force_n=true"])  # the TOML route, as before
+
+
 def test_one_override_string_is_one_override_not_its_letters() -> None:
     # a notebook's overrides="gesture.force_n=1.5" was read letter by letter
     # ("--set: 'g' must look like KEY=VALUE")

@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+import numbers
 import sys
 import types
 import typing
@@ -113,6 +114,44 @@ def _finite(x: float) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)
 
 
+def plain_number(value: object) -> int | float | None:
+    """``value`` as a Python int or float where it is a real number, numpy scalars
+    (``np.float32(1.5)``, ``np.int64(2)``) included; None for anything else, a bool too."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    if type(value) is int or type(value) is float:
+        return value
+    return int(value) if isinstance(value, numbers.Integral) else float(value)
+
+
+@functools.cache
+def _number_fields(cls: type) -> tuple[tuple[str, str], ...]:
+    """``(field, what)`` for each number field of a config section: what it must be, ``a
+    number`` (a float field, or float | None) or ``an integer`` (an int field)."""
+    hints, _fields = _schema_of(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        kinds = set(typing.get_args(hints[f.name]) or (hints[f.name],)) - {type(None)}
+        if kinds == {float}:
+            out.append((f.name, "a number"))
+        elif kinds == {int}:
+            out.append((f.name, "an integer"))
+    return tuple(out)
+
+
+def _plain_numbers(section_obj: Any, section: str) -> None:
+    """Store a config section's numbers as Python int/float (a numpy scalar given in Python
+    would otherwise be refused, or written to TOML as ``np.float64(...)``); refuse a bool or
+    anything else that is no number. Plain ints and floats are left as they are."""
+    for name, what in _number_fields(type(section_obj)):
+        value = getattr(section_obj, name)
+        if value is None or type(value) is float or type(value) is int:
+            continue
+        plain = plain_number(value)
+        _require(plain is not None, f"{section}.{name}", f"must be {what}, got {value!r}")
+        object.__setattr__(section_obj, name, plain)
+
+
 def _positive(section: str, **values: float | None) -> None:
     for name, value in values.items():
         if value is not None:
@@ -156,6 +195,7 @@ class StringConfig:
     dc_corner_f0: float = 0.5
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             self.preset in STRING_PRESETS,
             "string.preset",
@@ -291,6 +331,8 @@ class ThermalParams:
     diffusion_min_time_s: float = 1e-6
 
     def validate(self, section: str) -> None:
+        """Check the values (and store numpy scalars as Python numbers), naming ``section``."""
+        _plain_numbers(self, section)
         _positive(
             section,
             mu_cold=self.mu_cold,
@@ -360,6 +402,7 @@ class FrictionConfig:
     thermal: ThermalParams = field(default_factory=ThermalParams)
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             self.law in FRICTION_LAWS,
             "friction.law",
@@ -461,6 +504,7 @@ class GestureConfig:
     duration_s: float = 0.5
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(
             "gesture",
             force_n=self.force_n,
@@ -521,6 +565,7 @@ class SimulationConfig:
     early_stop_periods: int = 30
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive("simulation", sample_rate_hz=self.sample_rate_hz)
         _require(
             self.sample_rate_hz <= MAX_SAMPLE_RATE_HZ,
@@ -554,6 +599,7 @@ class TorsionEffect:
     q: float = 45.0
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(self.SECTION, q=self.q, impedance_ratio=self.impedance_ratio)
         _require(
             self.q >= 3.0,
@@ -585,6 +631,7 @@ class BowHairEffect:
     mass_kg: float = 0.0
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(self.SECTION, stiffness_n_m=self.stiffness_n_m, damping_kg_s=self.damping_kg_s)
         _require(
             _finite(self.mass_kg) and self.mass_kg >= 0, f"{self.SECTION}.mass_kg", "must be >= 0"
@@ -605,6 +652,7 @@ class BendingStiffnessEffect:
     inharmonicity: float = 6e-5
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             _finite(self.inharmonicity) and 0 <= self.inharmonicity <= 1e-2,
             f"{self.SECTION}.inharmonicity",
@@ -631,6 +679,7 @@ class ContactGrowthEffect:
     time_constant_s: float = 1e-3
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             _finite(self.growth) and 0 <= self.growth <= 10,
             f"{self.SECTION}.growth",
@@ -675,6 +724,7 @@ class CreepEffect:
     stiffness_n_m: float = 2e4
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(self.SECTION, stiffness_n_m=self.stiffness_n_m)
         _require(
             not self.enabled,
