@@ -148,6 +148,18 @@ def test_instrument_values_from_arguments_and_unknown_keys_kept(tmp_path: Path):
         read_session(folder)
 
 
+def test_instrument_values_given_as_numpy_scalars_are_numbers_and_bools_are_not(tmp_path: Path):
+    folder = write_session(
+        tmp_path, runs3()[:1], instrument=None, sample_rate_hz=FS, duration_s=0.12
+    )
+    s = read_session(folder, f0_hz=np.float32(146.8), z0_kg_s=0.55)
+    assert s.f0_hz == float(np.float32(146.8)) and type(s.f0_hz) is float
+    s = read_session(folder, f0_hz=np.float64(98.0), z0_kg_s=np.int64(1))
+    assert (s.f0_hz, s.z0_kg_s) == (98.0, 1.0) and type(s.z0_kg_s) is float
+    with pytest.raises(InputError, match=r"f0_hz must be a number, got True$"):
+        read_session(folder, f0_hz=True, z0_kg_s=0.55)
+
+
 # Each case breaks one rule in the second data row (line 3 of the file).
 MANIFEST_ERRORS = [
     (

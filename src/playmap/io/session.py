@@ -26,7 +26,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-from playmap.config import MIN_DURATION_PERIODS
+from playmap.config import MIN_DURATION_PERIODS, plain_number
 from playmap.errors import InputError, PlaymapNote
 from playmap.io import signals
 from playmap.schema import MANIFEST_TO_STORE, MIN_SAMPLES_PER_PERIOD
@@ -448,14 +448,15 @@ def _instrument_value(
             f"{key} is not given: put it under [string] in {INSTRUMENT} or pass {option}",
             f"[string] {key}",
         )
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    number = plain_number(value)  # a numpy scalar is a number; a bool is not
+    if number is None:
         raise InputError(source, f"{key} must be a number, got {value!r}", where)
-    if not (math.isfinite(value) and value > 0):
+    if not (math.isfinite(number) and number > 0):
         raise InputError(source, f"{key} must be a finite number > 0, got {value!r}", where)
     note = None
-    if given is not None and in_file is not None and in_file != given:
-        note = f"{flag} {given:g} overrides {INSTRUMENT}'s string.{key} = {in_file!r}"
-    return float(value), note
+    if given is not None and in_file is not None and in_file != number:
+        note = f"{flag} {number:g} overrides {INSTRUMENT}'s string.{key} = {in_file!r}"
+    return float(number), note
 
 
 def _check_duration(run: RecordedRun, f0_hz: float, where: str) -> None:
