@@ -69,3 +69,19 @@ def test_a_record_shorter_than_the_steady_window_is_refused_not_read_as_no_slips
             classify_stick_slip(np.zeros(n, dtype=bool), run.sample_rate_hz, run.f0_hz)
     c = classify(run.bridge_force_n[-11 * period :], run.sample_rate_hz, run.f0_hz, beta=0.0899)
     assert c.regime.name == "helmholtz"
+
+
+@pytest.mark.parametrize("config", ["configs/smoke.toml", None, {"gesture": {"force_n": 1.2}}])
+def test_simulate_of_no_config_says_it_takes_a_sim_config(config):
+    # a path, None or a mapping failed with "'str' object has no attribute 'string'"
+    with pytest.raises(TypeError, match=r"^simulate\(\) takes a SimConfig \(playmap\.load_co"):
+        simulate(config)
+    with pytest.raises(TypeError, match=f"got {type(config).__name__}$"):
+        simulate(config)
+
+
+def test_classify_run_of_an_array_says_it_takes_a_run_and_classify_takes_arrays():
+    # failed with "'numpy.ndarray' object has no attribute 'bridge_force_n'"
+    rule = r"^classify_run\(\) takes a Run from simulate\(\); got ndarray \(classify\("
+    with pytest.raises(TypeError, match=rule):
+        classify_run(np.zeros(8820))

@@ -258,7 +258,14 @@ def simulate(config: SimConfig, *, record: str = "all", copy: bool = True) -> Ru
     ------
     SimulationError
         If the state became non-finite (reported as a failed cell by sweeps).
+    TypeError
+        If ``config`` is no :class:`~playmap.config.SimConfig` (a path, a mapping, None).
     """
+    if not isinstance(config, SimConfig):
+        raise TypeError(
+            "simulate() takes a SimConfig (playmap.load_config(path), or load_config() for "
+            f"the defaults); got {type(config).__name__}"
+        )
     inputs = with_record(prepare(config), record)
     status, out = run_kernel(inputs)
     if status < 0:

@@ -568,8 +568,14 @@ def classify_run(
     """Classify a simulated :class:`~playmap.simulate.Run`.
 
     ``from_bridge_force=True`` judges ``run.bridge_force_n`` (as a measurement would be
-    judged); False uses the stick/slip state (ground truth, faster).
+    judged); False uses the stick/slip state (ground truth, faster). Raises TypeError for
+    anything that is no run (an array: :func:`classify` takes one).
     """
+    if not (hasattr(run, "bridge_force_n") and hasattr(run, "config")):
+        raise TypeError(
+            "classify_run() takes a Run from simulate(); got "
+            f"{type(run).__name__} (classify(bridge_force, sample_rate_hz, f0_hz) takes an array)"
+        )
     n = int(getattr(run, "n_samples", len(run.bridge_force_n)))
     if not from_bridge_force:
         if len(run.stuck) < n:
