@@ -11,6 +11,7 @@ import io
 import json
 import math
 import os
+import re
 import subprocess
 import sys
 import time
@@ -220,6 +221,24 @@ def test_bad_sources_are_input_errors(tmp_path: Path) -> None:
     with pytest.raises(InputError, match="chunk_cells"):
         sweep(SMOKE, tmp_path / "s.zarr", workers=0, overrides=["sweep.chunk_cells=0"])
     assert not (tmp_path / "s.zarr").exists()
+
+
+@pytest.mark.parametrize("workers", ["0", -1, 1.5, True])
+def test_workers_must_be_an_integer_from_0_or_none(tmp_path: Path, workers: object) -> None:
+    # workers="0" failed with "'<' not supported between instances of 'str' and 'int'"
+    from playmap.sweep import sweep_config
+
+    rule = r"^workers \(--workers\): must be an integer >= 0 .* or None .*, got "
+    with pytest.raises(InputError, match=rule + re.escape(repr(workers))):
+        sweep(SMOKE, tmp_path / "s.zarr", workers=workers, cell_fn=toy_cell)
+    with pytest.raises(InputError, match=rule):
+        sweep_config(load_sweep_config(SMOKE), tmp_path / "s.zarr", workers=workers)
+    assert not (tmp_path / "s.zarr").exists()
+
+
+def test_workers_as_a_numpy_integer_is_an_integer(tmp_path: Path) -> None:
+    sweep(SMOKE, tmp_path / "s.zarr", workers=np.int64(0), cell_fn=toy_cell)
+    assert xr.open_zarr(tmp_path / "s.zarr")["regime"].size > 0
 
 
 def test_a_loaded_sweep_config_is_a_source(tmp_path: Path) -> None:

@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from playmap import schema
-from playmap.config import SweepConfig, load_sweep_config
+from playmap.config import SweepConfig, load_sweep_config, plain_number
 from playmap.errors import InputError
 from playmap.grid import Cell, SweepGrid
 
@@ -317,8 +317,7 @@ def run_sweep(
     z0_kg_s: float | None = None,
 ) -> SweepSummary:
     """:func:`sweep`, returning a :class:`SweepSummary` (used by the command line)."""
-    if workers is not None and workers < 0:
-        raise InputError("--workers", "must be >= 0")
+    workers = checked_workers(workers)
     if workers != 0 and not scheduler:
         from playmap.executor import check_not_starting_as_a_worker
 
@@ -362,6 +361,21 @@ def run_sweep(
         progress=progress,
         cell_fn=cell_fn,
     )
+
+
+def checked_workers(workers: Any) -> int | None:
+    """``workers`` as a Python int >= 0 (a numpy integer too), or None (one per CPU core);
+    anything else is an InputError naming ``workers`` and the rule."""
+    if workers is None:
+        return None
+    n = plain_number(workers)
+    if not isinstance(n, int) or n < 0:
+        raise InputError(
+            "workers (--workers)",
+            "must be an integer >= 0 (0: in this process, without Dask) or None (one per CPU "
+            f"core), got {workers!r}",
+        )
+    return n
 
 
 def _no_session_options(f0_hz: float | None, z0_kg_s: float | None) -> None:
@@ -461,6 +475,7 @@ def sweep_config(
     from playmap.io.store import ChunkLayout, ResultStore, choose_chunks, writer_lock
 
     start = time.perf_counter()
+    workers = checked_workers(workers)
     if isinstance(config, SweepGrid):
         grid = config
     else:
@@ -900,6 +915,7 @@ def sweep_recorded(
     from playmap.io.store import ChunkLayout, ResultStore, choose_chunks, writer_lock
 
     start = time.perf_counter()
+    workers = checked_workers(workers)
     if not session.runs:
         raise InputError(str(getattr(session, "path", "session")), "has no runs")
     lengths = [int(getattr(r, "n_samples", 0) or 0) for r in session.runs]
