@@ -391,3 +391,31 @@ def test_one_override_string_is_one_override_not_its_letters() -> None:
     assert load_config(overrides="gesture.force_n=1.5").gesture.force_n == 1.5
     smoke = Path(__file__).resolve().parents[1] / "configs" / "smoke.toml"
     assert len(load_sweep_config(smoke, overrides="grid.force.num=3").axes[0].values) == 3
+
+
+def test_overrides_as_a_mapping_or_pairs_set_python_values_as_their_strings_would() -> None:
+    import numpy as np
+
+    # a mapping failed as "--set: 'gesture.force_n' must look like KEY=VALUE", pairs with
+    # "'tuple' object has no attribute 'split'"
+    strings = ["gesture.force_n=1.2", 'friction.law="exponential"', "simulation.early_stop=false"]
+    by_string = load_config(overrides=strings)
+    values = {"gesture.force_n": 1.2, "friction.law": "exponential", "simulation.early_stop": False}
+    by_mapping = load_config(overrides=values)
+    by_pairs = load_config(overrides=list(values.items()))
+    mixed = load_config(overrides=[("gesture.force_n", np.float64(1.2)), *strings[1:]])
+    assert by_mapping == by_string and by_pairs == by_string and mixed == by_string
+    assert by_mapping.sha256() == by_string.sha256()
+    assert load_config(overrides={"gesture.force_n": np.float32(1.5)}).gesture.force_n == 1.5
+    smoke = Path(__file__).resolve().parents[1] / "configs" / "smoke.toml"
+    sweep = load_sweep_config(smoke, overrides={"grid.force.values": np.array([0.5, 1.0])})
+    assert sweep.axes[0].values == (0.5, 1.0)
+    # a mapping holds Python values: "1.2" there is a string, refused as a number
+    with pytest.raises(InputError, match=r"gesture\.force_n=\"1\.2\": must be a number$"):
+        load_config(overrides={"gesture.force_n": "1.2"})
+    with pytest.raises(InputError, match=r"^overrides gesture\.force_n: must be a number, bo"):
+        load_config(overrides={"gesture.force_n": None})
+    with pytest.raises(InputError, match=r"^overrides: each must be a 'KEY=VALUE' string or a"):
+        load_config(overrides=[1.2])
+    with pytest.raises(InputError, match=r"^overrides: a key must be a dotted name"):
+        load_config(overrides={("gesture", "force_n"): 1.2})

@@ -33,6 +33,11 @@ from playmap.errors import InputError
 
 T = TypeVar("T")
 
+#: Overrides as :func:`load_config` takes them: ``"KEY=VALUE"`` strings (``--set``, VALUE read
+#: as TOML), ``(key, value)`` pairs or a ``{key: value}`` mapping of Python values, or one
+#: string.
+Overrides = Sequence[str | tuple[str, Any]] | Mapping[str, Any] | str
+
 # --------------------------------------------------------------------------------------------
 # String presets. Values and sources: shared/docs/physics.md §7 (tags [V]/[S]/[D] there).
 # --------------------------------------------------------------------------------------------
@@ -1271,12 +1276,45 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(str(p), f"invalid TOML: {exc}") from None
 
 
-def _override_list(overrides: Sequence[str] | str) -> tuple[str, ...]:
-    """The ``--set`` strings as a tuple: one string is one override (a notebook's
-    ``overrides="gesture.force_n=1"`` was read letter by letter)."""
+def _override_text(key: Any, value: Any) -> str:
+    """The ``KEY=VALUE`` string that sets the Python ``value`` (a number, bool, string, or a
+    list of them; numpy scalars and arrays too) at ``key``."""
+    _require(
+        isinstance(key, str) and bool(key.strip()) and "=" not in key,
+        "overrides",
+        f"a key must be a dotted name such as 'gesture.force_n', got {key!r}",
+    )
+    if hasattr(value, "tolist"):  # a numpy scalar or array as Python values
+        value = value.tolist()
+    try:
+        return f"{key.strip()}={_toml_value(value)}"
+    except TypeError:
+        raise InputError(
+            f"overrides {key}",
+            f"must be a number, bool, string or a list of them, got {type(value).__name__}",
+        ) from None
+
+
+def _override_list(overrides: Overrides) -> tuple[str, ...]:
+    """The overrides as ``--set`` strings: one string is one override (a notebook's
+    ``overrides="gesture.force_n=1"`` was read letter by letter); a ``{key: value}`` mapping
+    or ``(key, value)`` pairs set those Python values, as the string of each would."""
     if isinstance(overrides, str):
         return (overrides,)
-    return tuple(overrides)
+    if isinstance(overrides, Mapping):
+        return tuple(_override_text(k, v) for k, v in overrides.items())
+    items = []
+    for item in overrides:
+        if isinstance(item, str):
+            items.append(item)
+        elif isinstance(item, (tuple, list)) and len(item) == 2:
+            items.append(_override_text(*item))
+        else:
+            raise InputError(
+                "overrides",
+                f"each must be a 'KEY=VALUE' string or a (key, value) pair, got {item!r}",
+            )
+    return tuple(items)
 
 
 def _set_behind(key: str, overrides: Sequence[str]) -> tuple[str, str] | None:
@@ -1321,8 +1359,15 @@ def _paths_relative_to(data: dict[str, Any], path: str | Path) -> None:
         friction["table_csv"] = str(Path(path).parent / table)  # type: ignore[index]
 
 
-def load_config(path: str | Path | None = None, overrides: Sequence[str] | str = ()) -> SimConfig:
-    """Load a single-run config (TOML file, or defaults when ``path`` is None) with overrides."""
+def load_config(path: str | Path | None = None, overrides: Overrides = ()) -> SimConfig:
+    """Load a single-run config (TOML file, or defaults when ``path`` is None) with overrides.
+
+    ``overrides``: ``"KEY=VALUE"`` strings as ``--set`` takes them (VALUE read as TOML:
+    ``"gesture.force_n=1.2"``, ``'friction.law="thermal"'``), ``(key, value)`` pairs or a
+    mapping ``{"gesture.force_n": 1.2}`` of Python values (numbers, bools, strings, lists;
+    ``"1.2"`` there is a string, not a number), or one string. Each sets the dotted key before
+    any validation, as the file's value would.
+    """
     overrides = _override_list(overrides)
     data = read_toml(path) if path is not None else {}
     if path is not None:
@@ -1361,8 +1406,9 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     return SweepConfig(sim=sim, axes=axes, raw=dict(data))
 
 
-def load_sweep_config(path: str | Path, overrides: Sequence[str] | str = ()) -> SweepConfig:
-    """Load a sweep config file with ``--set`` overrides applied first."""
+def load_sweep_config(path: str | Path, overrides: Overrides = ()) -> SweepConfig:
+    """Load a sweep config file with ``--set`` overrides applied first (``overrides`` as
+    :func:`load_config` takes them)."""
     overrides = _override_list(overrides)
     data = read_toml(path)
     _paths_relative_to(data, path)

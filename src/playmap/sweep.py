@@ -24,7 +24,7 @@ import contextlib
 import json
 import math
 import time
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from playmap import schema
-from playmap.config import SweepConfig, load_sweep_config, plain_number
+from playmap.config import Overrides, SweepConfig, load_sweep_config, plain_number
 from playmap.errors import InputError
 from playmap.grid import Cell, SweepGrid
 
@@ -246,7 +246,7 @@ def sweep(
     source: str | Path | SweepConfig,
     out: str | Path,
     *,
-    overrides: Sequence[str] = (),
+    overrides: Overrides = (),
     workers: int | None = None,
     scheduler: str | None = None,
     overwrite: bool = False,
@@ -265,7 +265,9 @@ def sweep(
     out
         The zarr store to write (``shared/spec/results.md``).
     overrides
-        ``KEY=VALUE`` strings applied by dotted TOML path before validation.
+        ``KEY=VALUE`` strings applied by dotted TOML path before validation, or ``(key,
+        value)`` pairs or a ``{key: value}`` mapping of Python values
+        (:func:`~playmap.config.load_config`).
     workers
         Worker processes of a local Dask cluster (default: the CPU cores); ``0`` computes in
         this process without Dask.
@@ -307,7 +309,7 @@ def run_sweep(
     source: str | Path | SweepConfig,
     out: str | Path,
     *,
-    overrides: Sequence[str] = (),
+    overrides: Overrides = (),
     workers: int | None = None,
     scheduler: str | None = None,
     overwrite: bool = False,
