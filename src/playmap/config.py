@@ -15,6 +15,7 @@ import hashlib
 import itertools
 import json
 import math
+import numbers
 import sys
 import types
 import typing
@@ -31,6 +32,11 @@ else:  # pragma: no cover
 from playmap.errors import InputError
 
 T = TypeVar("T")
+
+#: Overrides as :func:`load_config` takes them: ``"KEY=VALUE"`` strings (``--set``, VALUE read
+#: as TOML), ``(key, value)`` pairs or a ``{key: value}`` mapping of Python values, or one
+#: string.
+Overrides = Sequence[str | tuple[str, Any]] | Mapping[str, Any] | str
 
 # --------------------------------------------------------------------------------------------
 # String presets. Values and sources: shared/docs/physics.md §7 (tags [V]/[S]/[D] there).
@@ -113,6 +119,44 @@ def _finite(x: float) -> bool:
     return isinstance(x, (int, float)) and math.isfinite(x)
 
 
+def plain_number(value: object) -> int | float | None:
+    """``value`` as a Python int or float where it is a real number, numpy scalars
+    (``np.float32(1.5)``, ``np.int64(2)``) included; None for anything else, a bool too."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        return None
+    if type(value) is int or type(value) is float:
+        return value
+    return int(value) if isinstance(value, numbers.Integral) else float(value)
+
+
+@functools.cache
+def _number_fields(cls: type) -> tuple[tuple[str, str], ...]:
+    """``(field, what)`` for each number field of a config section: what it must be, ``a
+    number`` (a float field, or float | None) or ``an integer`` (an int field)."""
+    hints, _fields = _schema_of(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        kinds = set(typing.get_args(hints[f.name]) or (hints[f.name],)) - {type(None)}
+        if kinds == {float}:
+            out.append((f.name, "a number"))
+        elif kinds == {int}:
+            out.append((f.name, "an integer"))
+    return tuple(out)
+
+
+def _plain_numbers(section_obj: Any, section: str) -> None:
+    """Store a config section's numbers as Python int/float (a numpy scalar given in Python
+    would otherwise be refused, or written to TOML as ``np.float64(...)``); refuse a bool or
+    anything else that is no number. Plain ints and floats are left as they are."""
+    for name, what in _number_fields(type(section_obj)):
+        value = getattr(section_obj, name)
+        if value is None or type(value) is float or type(value) is int:
+            continue
+        plain = plain_number(value)
+        _require(plain is not None, f"{section}.{name}", f"must be {what}, got {value!r}")
+        object.__setattr__(section_obj, name, plain)
+
+
 def _positive(section: str, **values: float | None) -> None:
     for name, value in values.items():
         if value is not None:
@@ -156,6 +200,7 @@ class StringConfig:
     dc_corner_f0: float = 0.5
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             self.preset in STRING_PRESETS,
             "string.preset",
@@ -291,6 +336,8 @@ class ThermalParams:
     diffusion_min_time_s: float = 1e-6
 
     def validate(self, section: str) -> None:
+        """Check the values (and store numpy scalars as Python numbers), naming ``section``."""
+        _plain_numbers(self, section)
         _positive(
             section,
             mu_cold=self.mu_cold,
@@ -360,6 +407,7 @@ class FrictionConfig:
     thermal: ThermalParams = field(default_factory=ThermalParams)
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             self.law in FRICTION_LAWS,
             "friction.law",
@@ -461,6 +509,7 @@ class GestureConfig:
     duration_s: float = 0.5
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(
             "gesture",
             force_n=self.force_n,
@@ -521,6 +570,7 @@ class SimulationConfig:
     early_stop_periods: int = 30
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive("simulation", sample_rate_hz=self.sample_rate_hz)
         _require(
             self.sample_rate_hz <= MAX_SAMPLE_RATE_HZ,
@@ -554,6 +604,7 @@ class TorsionEffect:
     q: float = 45.0
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(self.SECTION, q=self.q, impedance_ratio=self.impedance_ratio)
         _require(
             self.q >= 3.0,
@@ -585,6 +636,7 @@ class BowHairEffect:
     mass_kg: float = 0.0
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(self.SECTION, stiffness_n_m=self.stiffness_n_m, damping_kg_s=self.damping_kg_s)
         _require(
             _finite(self.mass_kg) and self.mass_kg >= 0, f"{self.SECTION}.mass_kg", "must be >= 0"
@@ -605,6 +657,7 @@ class BendingStiffnessEffect:
     inharmonicity: float = 6e-5
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             _finite(self.inharmonicity) and 0 <= self.inharmonicity <= 1e-2,
             f"{self.SECTION}.inharmonicity",
@@ -631,6 +684,7 @@ class ContactGrowthEffect:
     time_constant_s: float = 1e-3
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _require(
             _finite(self.growth) and 0 <= self.growth <= 10,
             f"{self.SECTION}.growth",
@@ -675,6 +729,7 @@ class CreepEffect:
     stiffness_n_m: float = 2e4
 
     def __post_init__(self) -> None:
+        _plain_numbers(self, self.SECTION)
         _positive(self.SECTION, stiffness_n_m=self.stiffness_n_m)
         _require(
             not self.enabled,
@@ -1221,12 +1276,45 @@ def read_toml(path: str | Path) -> dict[str, Any]:
         raise InputError(str(p), f"invalid TOML: {exc}") from None
 
 
-def _override_list(overrides: Sequence[str] | str) -> tuple[str, ...]:
-    """The ``--set`` strings as a tuple: one string is one override (a notebook's
-    ``overrides="gesture.force_n=1"`` was read letter by letter)."""
+def _override_text(key: Any, value: Any) -> str:
+    """The ``KEY=VALUE`` string that sets the Python ``value`` (a number, bool, string, or a
+    list of them; numpy scalars and arrays too) at ``key``."""
+    _require(
+        isinstance(key, str) and bool(key.strip()) and "=" not in key,
+        "overrides",
+        f"a key must be a dotted name such as 'gesture.force_n', got {key!r}",
+    )
+    if hasattr(value, "tolist"):  # a numpy scalar or array as Python values
+        value = value.tolist()
+    try:
+        return f"{key.strip()}={_toml_value(value)}"
+    except TypeError:
+        raise InputError(
+            f"overrides {key}",
+            f"must be a number, bool, string or a list of them, got {type(value).__name__}",
+        ) from None
+
+
+def _override_list(overrides: Overrides) -> tuple[str, ...]:
+    """The overrides as ``--set`` strings: one string is one override (a notebook's
+    ``overrides="gesture.force_n=1"`` was read letter by letter); a ``{key: value}`` mapping
+    or ``(key, value)`` pairs set those Python values, as the string of each would."""
     if isinstance(overrides, str):
         return (overrides,)
-    return tuple(overrides)
+    if isinstance(overrides, Mapping):
+        return tuple(_override_text(k, v) for k, v in overrides.items())
+    items = []
+    for item in overrides:
+        if isinstance(item, str):
+            items.append(item)
+        elif isinstance(item, (tuple, list)) and len(item) == 2:
+            items.append(_override_text(*item))
+        else:
+            raise InputError(
+                "overrides",
+                f"each must be a 'KEY=VALUE' string or a (key, value) pair, got {item!r}",
+            )
+    return tuple(items)
 
 
 def _set_behind(key: str, overrides: Sequence[str]) -> tuple[str, str] | None:
@@ -1271,8 +1359,15 @@ def _paths_relative_to(data: dict[str, Any], path: str | Path) -> None:
         friction["table_csv"] = str(Path(path).parent / table)  # type: ignore[index]
 
 
-def load_config(path: str | Path | None = None, overrides: Sequence[str] | str = ()) -> SimConfig:
-    """Load a single-run config (TOML file, or defaults when ``path`` is None) with overrides."""
+def load_config(path: str | Path | None = None, overrides: Overrides = ()) -> SimConfig:
+    """Load a single-run config (TOML file, or defaults when ``path`` is None) with overrides.
+
+    ``overrides``: ``"KEY=VALUE"`` strings as ``--set`` takes them (VALUE read as TOML:
+    ``"gesture.force_n=1.2"``, ``'friction.law="thermal"'``), ``(key, value)`` pairs or a
+    mapping ``{"gesture.force_n": 1.2}`` of Python values (numbers, bools, strings, lists;
+    ``"1.2"`` there is a string, not a number), or one string. Each sets the dotted key before
+    any validation, as the file's value would.
+    """
     overrides = _override_list(overrides)
     data = read_toml(path) if path is not None else {}
     if path is not None:
@@ -1311,8 +1406,9 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     return SweepConfig(sim=sim, axes=axes, raw=dict(data))
 
 
-def load_sweep_config(path: str | Path, overrides: Sequence[str] | str = ()) -> SweepConfig:
-    """Load a sweep config file with ``--set`` overrides applied first."""
+def load_sweep_config(path: str | Path, overrides: Overrides = ()) -> SweepConfig:
+    """Load a sweep config file with ``--set`` overrides applied first (``overrides`` as
+    :func:`load_config` takes them)."""
     overrides = _override_list(overrides)
     data = read_toml(path)
     _paths_relative_to(data, path)
