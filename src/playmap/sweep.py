@@ -871,29 +871,33 @@ def _recorded_batches(
     threads: int,
     run_fn: RunFn,
 ) -> Iterator[RecordedBatch]:
-    runs = session.runs
     start, n = 0, len(cells)
     while start < n:
         size = sizer.size()
         if not sizer.timed:
             size = max(1, min(size, math.ceil(n / (2 * threads))))
-        flats = cells[start : start + size]
-        signals: list[tuple[np.ndarray, float] | str] = []
-        for flat in flats.tolist():
-            try:
-                samples, rate = runs[flat].load_signal()
-                signals.append((np.asarray(samples, dtype=np.float64), float(rate)))
-            except Exception as exc:  # recorded as the run's failure
-                signals.append(f"cannot load the signal: {exc}")
-        yield RecordedBatch(
-            flats=flats,
-            signals=tuple(signals),
-            controls=tuple(_run_controls(runs[f]) for f in flats.tolist()),
-            f0_hz=float(session.f0_hz),
-            z0_kg_s=float(session.z0_kg_s),
-            run_fn=run_fn,
-        )
+        yield _recorded_batch(session, cells[start : start + size], run_fn)
         start += size
+
+
+def _recorded_batch(session: Any, flats: np.ndarray, run_fn: RunFn) -> RecordedBatch:
+    """The task of the runs ``flats`` of ``session``, their signals read here."""
+    runs = session.runs
+    signals: list[tuple[np.ndarray, float] | str] = []
+    for flat in flats.tolist():
+        try:
+            samples, rate = runs[flat].load_signal()
+            signals.append((np.asarray(samples, dtype=np.float64), float(rate)))
+        except Exception as exc:  # recorded as the run's failure
+            signals.append(f"cannot load the signal: {exc}")
+    return RecordedBatch(
+        flats=flats,
+        signals=tuple(signals),
+        controls=tuple(_run_controls(runs[f]) for f in flats.tolist()),
+        f0_hz=float(session.f0_hz),
+        z0_kg_s=float(session.z0_kg_s),
+        run_fn=run_fn,
+    )
 
 
 def sweep_recorded(
@@ -985,34 +989,28 @@ def classify_session(
 ) -> list[dict[str, Any]]:
     """Classify every run of a recorded-run session folder here, without Dask or a store.
 
-    One dict per run, in manifest order: ``run_id``, ``file`` (the signal's path),
-    the manifest's ``force_n``, ``beta``, ``bow_speed_m_s`` and ``accel_m_s2`` (NaN for a
-    step start), then the values a session
-    store holds (the same classifier, :func:`evaluate_recorded`), with ``regime`` as its name,
-    and ``error``: why a run could not be classified (its regime is then ``failed``), else
-    ``""``. The session is validated first, as for :func:`sweep_session`; ``f0_hz`` and
-    ``z0_kg_s`` (Hz, kg/s), where given, win over ``instrument.toml``'s.
+    One dict per run, in manifest order: ``run_id``, ``file`` (the signal's path), the
+    manifest's ``force_n``, ``beta``, ``bow_speed_m_s`` and ``accel_m_s2`` (NaN for a step
+    start), then the values a session store holds (the store's task,
+    :func:`run_recorded_batch`, so its dtypes too), with ``regime`` as its name, and
+    ``error``: why a run could not be classified (its regime is then ``failed``), else ``""``.
+    The session is validated first, as for :func:`sweep_session`; ``f0_hz`` and ``z0_kg_s``
+    (Hz, kg/s), where given, win over ``instrument.toml``'s.
     """
     from playmap.io.session import read_session
 
     session = read_session(source, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
     if not session.runs:
         raise InputError(str(session.path), "has no runs")
+    batch = _recorded_batch(session, np.arange(len(session.runs)), evaluate_recorded)
+    result = run_recorded_batch(batch)  # a session store's task, so its values and failures
     rows = []
-    for run in session.runs:
-        controls = _run_controls(run)
-        row: dict[str, Any] = {"run_id": run.run_id, "file": str(run.file), **controls}
-        try:
-            samples, rate = run.load_signal()
-            values = evaluate_recorded(samples, rate, session.f0_hz, session.z0_kg_s, controls)
-            error = ""
-        except Exception as exc:  # one bad run must not hide the others' labels
-            values = {name: schema.fill_value(name) for name in schema.VARIABLES}
-            error = f"{type(exc).__name__}: {exc}"
+    for i, run in enumerate(session.runs):
+        row: dict[str, Any] = {"run_id": run.run_id, "file": str(run.file), **batch.controls[i]}
         for name in schema.VARIABLES:
-            row[name] = values[name]
-        row["regime"] = schema.Regime(int(row["regime"])).name
-        row["error"] = error
+            row[name] = result.values[name][i].item()
+        row["regime"] = schema.Regime(row["regime"]).name
+        row["error"] = result.messages.get(i, "")
         rows.append(row)
     return rows
 
