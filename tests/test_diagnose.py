@@ -389,6 +389,8 @@ def _two_runs(tmp_path, **kwargs):
         ({"budget": 0.0}, r"budget \(--budget\): must be a finite number from 0.05"),
         ({"sample_rate_hz": math.inf}, r"--model-rate-hz\): must be a finite number > 0"),
         ({"sample_rate_hz": 3e6}, r"--model-rate-hz\): .*at most 2e\+06 Hz"),
+        ({"workers": "0"}, r"workers \(--workers\): must be an integer >= 0"),
+        ({"workers": 1.5}, r"workers \(--workers\): must be an integer >= 0"),
     ],
 )
 def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, options, rule):
@@ -397,7 +399,7 @@ def test_bad_options_are_refused_before_any_work(tmp_path, monkeypatch, options,
     folder = _two_runs(tmp_path)
     _no_simulation(monkeypatch)
     with pytest.raises(InputError, match=rule):
-        diagnose(folder, tmp_path / "r.json", workers=0, **options)
+        diagnose(folder, tmp_path / "r.json", **{"workers": 0, **options})
     assert not (tmp_path / "r.json").exists()
 
 

@@ -441,6 +441,9 @@ def diagnose(
 
     show = progress and (sys.stderr.isatty() if bars is None else bars)
     _check_options(folds, seed, budget)
+    from playmap.sweep import checked_workers
+
+    workers = checked_workers(workers)
     if not overwrite:
         refuse_existing_outputs(report_path, out_config)
     fcfg = features or FeatureConfig()
