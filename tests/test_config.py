@@ -419,3 +419,20 @@ def test_overrides_as_a_mapping_or_pairs_set_python_values_as_their_strings_woul
         load_config(overrides=[1.2])
     with pytest.raises(InputError, match=r"^overrides: a key must be a dotted name"):
         load_config(overrides={("gesture", "force_n"): 1.2})
+
+
+def test_a_grid_too_large_is_refused_before_any_axis_is_built(monkeypatch):
+    """A typo of num = 1e8 is refused from the declared sizes, not after building 1e8 values
+    (30 s and gigabytes)."""
+    import playmap.config as config_module
+
+    def never(*args, **kwargs):
+        raise AssertionError("an axis was built")
+
+    monkeypatch.setattr(config_module, "_axis_from_table", never)
+    grid = {
+        "force": {"start": 0.1, "stop": 1.0, "num": 100_000_000},
+        "beta": {"values": [0.05, 0.1, 0.15]},
+    }
+    with pytest.raises(InputError, match="300000000 cells exceeds the limit"):
+        config_module.sweep_from_mapping({"grid": grid})

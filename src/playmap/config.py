@@ -1388,6 +1388,14 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     sim = sim_from_mapping(data)
     grid = data.get("grid", {})
     _require(isinstance(grid, Mapping) and len(grid) > 0, "grid", "a sweep needs [grid.<name>]")
+    # from the declared sizes, before any axis is built: a typo of num = 1e8 took 30 s and
+    # gigabytes to refuse
+    cells = math.prod(_declared_size(table) for table in grid.values())
+    _require(
+        cells <= MAX_GRID_CELLS,
+        "grid",
+        f"{cells} cells exceeds the limit of {MAX_GRID_CELLS}",
+    )
     axes = tuple(_axis_from_table(name, table, sim) for name, table in grid.items())
     written = list(grid)  # an axis's name as the config gives it, for messages
     for i, a in enumerate(axes):
@@ -1397,13 +1405,19 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
                     f"grid.{written[i]}",
                     f"sweeps {a.path}, as grid.{written[j]} does: one axis per parameter",
                 )
-    cells = math.prod(len(a.values) for a in axes)
-    _require(
-        cells <= MAX_GRID_CELLS,
-        "grid",
-        f"{cells} cells exceeds the limit of {MAX_GRID_CELLS}",
-    )
     return SweepConfig(sim=sim, axes=axes, raw=dict(data))
+
+
+def _declared_size(table: Any) -> int:
+    """How many values a grid axis table declares (``num``, or the length of ``values``); 1
+    where it declares neither well (:func:`_axis_from_table` then says what is wrong)."""
+    if isinstance(table, Mapping):
+        num, values = table.get("num"), table.get("values")
+        if isinstance(values, list):
+            return max(1, len(values))
+        if isinstance(num, int) and not isinstance(num, bool) and num >= 1:
+            return num
+    return 1
 
 
 def load_sweep_config(path: str | Path, overrides: Overrides = ()) -> SweepConfig:
