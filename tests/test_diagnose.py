@@ -1079,6 +1079,11 @@ def test_cli_writes_report_summary_figures_and_config(tmp_path, monkeypatch):
     }
     for name in ("r.md", "r-waveforms.png", "r-regimes.png", "r-residuals.png"):
         assert (report.parent / name).exists(), name
+    # the report simulates each run before and after; after a `none` verdict both are one
+    # model, simulated once
+    done = re.search(r"diagnose report \[#{24}\] (\d+)/", result.output)
+    models = 1 if data["best_effect"] == "none" else 2
+    assert int(done.group(1)) == models * len(data["runs"])
     assert load_sweep_config(config).shape == (16, 8)
     # the declared sensor was applied to the simulated steady shapes, and the report says so
     assert data["settings"]["sensor_rolloff_hz"] == {"before": 6000.0, "after": 6000.0}

@@ -599,9 +599,13 @@ def diagnose(
         regimes_before: list[str] = []
         regimes_after: list[str] = []
         waves: dict[tuple[str, int], tuple[np.ndarray, float]] = {}
-        with _stage_bar(show, "report", 2 * n, "simulations") as bar:
+        # a `none` verdict's "after" model is the "before" one: simulated once
+        models = [("before", cal.config)]
+        if chosen is not None:
+            models.append(("after", after_config))
+        with _stage_bar(show, "report", len(models) * n, "simulations") as bar:
             for i, g in enumerate(gestures):
-                for label, cfg in (("before", cal.config), ("after", after_config)):
+                for label, cfg in models:
                     try:
                         x, fs = simulate_waveform(cfg, g)
                         x = through_sensor(x, fs, ev.sensor)  # as the recordings were
@@ -618,8 +622,12 @@ def diagnose(
                     waves[(label, i)] = (x, fs)
                     (regimes_before if label == "before" else regimes_after).append(name)
                     bar.update(1)
-        gain = base_losses - losses_after
-        picks: list[tuple[int, str]] = [(int(np.argmax(gain)), "largest improvement")]
+        if chosen is None:
+            regimes_after = list(regimes_before)
+            waves.update({("after", i): waves[("before", i)] for i in range(n)})
+        picks: list[tuple[int, str]] = []
+        if chosen is not None:  # with `none` every run's gain is 0: no run improved most
+            picks.append((int(np.argmax(base_losses - losses_after)), "largest improvement"))
         order = np.argsort(base_losses)
         picks.append((int(order[len(order) // 2]), "median error before"))
         picks.append((int(np.argmax(losses_after)), "largest error after"))
