@@ -985,7 +985,7 @@ def sweep_session(
 
 
 def classify_session(
-    source: str | Path, *, f0_hz: float | None = None, z0_kg_s: float | None = None
+    source: str | Path | Any, *, f0_hz: float | None = None, z0_kg_s: float | None = None
 ) -> list[dict[str, Any]]:
     """Classify every run of a recorded-run session folder here, without Dask or a store.
 
@@ -994,12 +994,16 @@ def classify_session(
     start), then the values a session store holds (the store's task,
     :func:`run_recorded_batch`, so its dtypes too), with ``regime`` as its name, and
     ``error``: why a run could not be classified (its regime is then ``failed``), else ``""``.
-    The session is validated first, as for :func:`sweep_session`; ``f0_hz`` and ``z0_kg_s``
-    (Hz, kg/s), where given, win over ``instrument.toml``'s.
+    ``source``: a session folder, validated first as for :func:`sweep_session` (``f0_hz``
+    and ``z0_kg_s``, Hz and kg/s, where given, win over ``instrument.toml``'s), or a session
+    already read by :func:`~playmap.io.session.read_session`.
     """
-    from playmap.io.session import read_session
+    from playmap.io.session import Session, read_session
 
-    session = read_session(source, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
+    if isinstance(source, Session):
+        session = source
+    else:
+        session = read_session(source, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
     if not session.runs:
         raise InputError(str(session.path), "has no runs")
     batch = _recorded_batch(session, np.arange(len(session.runs)), evaluate_recorded)

@@ -52,6 +52,7 @@ def classify_command(
     (for plots and notebooks) and farms large sessions out with Dask.
     """
     from playmap.errors import InputError
+    from playmap.io.session import read_session
     from playmap.sweep import classify_session
 
     if out is not None:
@@ -59,13 +60,11 @@ def classify_command(
             raise InputError(f"{out} (--out)", "is a folder; give a file name (.csv)")
         if out.exists() and not overwrite:
             raise InputError(f"{out} (--out)", "exists; give --overwrite to replace it")
-    rows = classify_session(session, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
+    recorded = read_session(session, f0_hz=f0_hz, z0_kg_s=z0_kg_s)
+    if out is not None and out.resolve() in {p.resolve() for p in recorded.files()}:
+        raise InputError(f"{out} (--out)", "is one of the session's files; write elsewhere")
+    rows = classify_session(recorded)
     if out is not None:
-        from playmap.io.session import INSTRUMENT, MANIFEST
-
-        inputs = [session / MANIFEST, session / INSTRUMENT, *(Path(r["file"]) for r in rows)]
-        if out.resolve() in {p.resolve() for p in inputs}:
-            raise InputError(f"{out} (--out)", "is one of the session's files; write elsewhere")
         _write_csv(out, rows)
     typer.echo(format_table(rows))
     failed = [row for row in rows if row["error"]]

@@ -62,6 +62,7 @@ from playmap.diagnose.search import (
 from playmap.errors import InputError
 from playmap.io import atomic
 from playmap.io.session import INSTRUMENT, MANIFEST
+from playmap.sweep import checked_workers
 
 __all__ = ["Report", "diagnose", "improved_sweep_toml"]
 
@@ -192,15 +193,6 @@ def _check_options(folds: Any, seed: Any, budget: Any) -> None:
             "budget (--budget)",
             f"must be a finite number from {MIN_BUDGET:g} to {MAX_BUDGET:g}; got {budget!r}",
         )
-
-
-def _session_files(session: Any) -> list[Path]:
-    """The files a session is read from (no output may overwrite one)."""
-    return [
-        session.path / MANIFEST,
-        session.path / INSTRUMENT,
-        *(r.file for r in session.runs),
-    ]
 
 
 def _gesture_of(run: Any) -> GestureSpec:
@@ -441,8 +433,6 @@ def diagnose(
 
     show = progress and (sys.stderr.isatty() if bars is None else bars)
     _check_options(folds, seed, budget)
-    from playmap.sweep import checked_workers
-
     workers = checked_workers(workers)
     if not overwrite:
         refuse_existing_outputs(report_path, out_config)
@@ -454,7 +444,7 @@ def diagnose(
     fcfg = _with_mains_hum(fcfg, session)
     string = _nominal_string(session)
     report_path = Path(report_path)
-    check_output_paths(report_path, out_config, _session_files(session))
+    check_output_paths(report_path, out_config, session.files())
     n = len(session.runs)
     if n < 2:
         raise InputError(
@@ -622,11 +612,11 @@ def diagnose(
                     waves[(label, i)] = (x, fs)
                     (regimes_before if label == "before" else regimes_after).append(name)
                     bar.update(1)
-        if chosen is None:
+        picks: list[tuple[int, str]] = []
+        if chosen is None:  # every run's gain is 0: no run improved most
             regimes_after = list(regimes_before)
             waves.update({("after", i): waves[("before", i)] for i in range(n)})
-        picks: list[tuple[int, str]] = []
-        if chosen is not None:  # with `none` every run's gain is 0: no run improved most
+        else:
             picks.append((int(np.argmax(base_losses - losses_after)), "largest improvement"))
         order = np.argsort(base_losses)
         picks.append((int(order[len(order) // 2]), "median error before"))

@@ -141,6 +141,11 @@ class Session:
                 return r
         raise KeyError(run_id)
 
+    def files(self) -> list[Path]:
+        """The files the session is read from (manifest, instrument file, signals): no
+        output may overwrite one."""
+        return [self.path / MANIFEST, self.path / INSTRUMENT, *(r.file for r in self.runs)]
+
     def control_values(self) -> dict[str, np.ndarray]:
         """Control values along ``run`` keyed by store coordinate name (``force``, ...)."""
         return {
