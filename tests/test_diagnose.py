@@ -824,6 +824,99 @@ def test_the_base_model_gets_the_friction_any_candidate_found():
     assert [p["mu_s"] for p in kept.fold_params] == pytest.approx([0.97] * 3)
 
 
+def test_the_base_model_keeps_its_own_friction_against_gains_within_the_noise():
+    """A candidate's friction replaces the base model's fold fit only where it fits the
+    training runs better by more than the tolerance (the error's spread under tiny friction
+    perturbations): picking the least of several draws of sensitive dependence would make
+    the base model worse on held-out runs, not better."""
+    import types
+
+    from playmap.diagnose.search import transfer_base
+
+    ev = _FrictionOnlyEvaluator()
+    calibration = types.SimpleNamespace(config=sim_config({"friction.mu_s": 0.8}))
+    folds = [np.array([0, 3]), np.array([1, 4]), np.array([2, 5])]
+    friction = {"mu_d_over_mu_s": 0.4, "v0_m_s": 0.12}
+
+    def fitted(effect, mu_s):
+        r = _result(effect, np.full(6, abs(mu_s - 1.0)))
+        return dataclasses.replace(r, fold_params=[{"mu_s": mu_s, **friction} for _ in folds])
+
+    base = fitted("none", 0.8)
+    reference = np.full(6, 0.2)
+    near, far = fitted("thermal", 0.82), fitted("torsion", 0.97)  # gains 0.02 and 0.17
+    kept = transfer_base(ev, calibration, folds, base, [near], reference, tolerance=0.05)
+    assert [p["mu_s"] for p in kept.fold_params] == pytest.approx([0.8] * 3)
+    taken = transfer_base(ev, calibration, folds, base, [near], reference, tolerance=0.01)
+    assert [p["mu_s"] for p in taken.fold_params] == pytest.approx([0.82] * 3)
+    moved = transfer_base(ev, calibration, folds, base, [near, far], reference, tolerance=0.05)
+    assert [p["mu_s"] for p in moved.fold_params] == pytest.approx([0.97] * 3)
+
+
+class _RuggedFrictionEvaluator(_FrictionOnlyEvaluator):
+    """Every run's loss a pseudo-random function of the friction alone, the effects doing
+    nothing: a fold fit that moves from its start fits its training runs better and its
+    held-out runs no better, as on a rugged landscape fitted to few runs."""
+
+    n_runs = 9
+
+    def key_for(self, space, base, u, tag=None):
+        return (space.name, tuple(np.round(np.asarray(u, dtype=float), 10)))
+
+    def prefetch(self, models, runs):
+        pass
+
+    def space_objective(self, space, base, runs, component_weights=None):
+        from playmap.diagnose.calibrate import Evaluator
+
+        return Evaluator.space_objective(self, space, base, runs, component_weights)
+
+    def components(self, key, config, runs):
+        self.simulations += len(runs)
+        f = config.friction
+        h = [math.sin(1e4 * f.mu_s + 7e3 * f.mu_d + 3e4 * f.v0_m_s + 11.0 * r) for r in runs]
+        loss = [43758.5453 * x - math.floor(43758.5453 * x) for x in h]
+        return np.repeat(np.array(loss)[:, None], 6, axis=1)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_a_candidate_whose_effect_does_nothing_never_beats_the_base_model(seed):
+    """A candidate's fold fit is never worse on its training runs than the base model's fit
+    of that fold with the effect hardly there. Its search starts from the calibration, fitted
+    on all runs (held-out ones too): a fit that stayed there while the base model moved would
+    win on held-out runs by that knowledge alone, so an effect that does nothing could win."""
+    from playmap.diagnose.calibrate import Calibration
+    from playmap.diagnose.search import (
+        BASE_CANDIDATE,
+        CANDIDATES,
+        rescore,
+        transfer_base,
+        try_candidate,
+    )
+
+    ev = _RuggedFrictionEvaluator()
+    friction = {"friction.mu_s": 0.9, "friction.mu_d": 0.3, "friction.v0_m_s": 0.1}
+    calibration = Calibration(
+        config=sim_config(friction),
+        params={"mu_s": 0.9, "mu_d_over_mu_s": 1.0 / 3.0, "v0_m_s": 0.1},
+        error_nominal=1.0,
+        error=0.5,
+        evaluations=0,
+    )
+    folds = [np.arange(k, 9, 3) for k in range(3)]
+    reference = ev.losses(None, calibration.config, tuple(range(9)))
+    settings = {"seed": seed, "popsize": 2, "maxiter": 2}
+    base = try_candidate(ev, BASE_CANDIDATE, calibration, folds, reference, **settings)
+    for name in ("bending_stiffness", "thermal"):  # thermal: the staged transient start too
+        noop = next(c for c in CANDIDATES if c.name == name)
+        fit = try_candidate(
+            ev, noop, calibration, folds, base.run_losses, base_folds=base.fold_params, **settings
+        )
+        assert fit.error_train <= base.error_train + 1e-12
+        moved = transfer_base(ev, calibration, folds, base, [fit], reference)
+        assert rescore(fit, moved.run_losses, seed).improvement <= 1e-12
+
+
 def test_the_reported_calibration_is_the_best_base_friction_the_search_found():
     """A calibration stuck far from the friction that a fold fit found (contact growth pushes
     its first stage to the mu_s bound) is replaced in the report by that friction, with a

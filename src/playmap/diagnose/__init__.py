@@ -538,6 +538,7 @@ def diagnose(
                 maxiter=max(2, int(round(6 * budget))),
                 log=lambda m: bar.message("diagnose:       " + m) if show else say("      " + m),
                 on_fold=lambda: bar.update(1),
+                transfer_tolerance=noise.perturbation_sd,
             )
         t0 = lap("search", t0)
         base_losses = base_cv.run_losses

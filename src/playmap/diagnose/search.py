@@ -382,6 +382,7 @@ def try_candidate(
     popsize: int = 4,
     maxiter: int = 6,
     on_fold: Callable[[], None] | None = None,
+    base_folds: Sequence[dict[str, float]] | None = None,
 ) -> CandidateResult:
     """Fit one candidate per fold on the training runs and score it on the held-out runs.
 
@@ -395,6 +396,17 @@ def try_candidate(
     seed, popsize, maxiter : differential-evolution settings (per fold; an effect with three
         parameters runs ``2 maxiter`` generations).
     on_fold : called after each fold's fit (progress).
+    base_folds : per fold, the base model's fitted friction (``mu_s``, ``mu_d_over_mu_s``,
+        ``v0_m_s``, as in its ``fold_params``). After each fold's search the candidate with
+        its effect hardly there at that friction is scored on the training runs too, and
+        kept where it fits them better than the search's result.
+
+    Why ``base_folds``: the search starts from the calibration, which was fitted on all
+    runs, held-out ones included. A fold fit that stays there keeps that knowledge of its
+    held-out runs, while a base model's fold fit that moved to fit its training runs better
+    has lost it. With the base model's fold fit in its family, a candidate is never worse on
+    its training runs than the base model, and an effect that does nothing ties it (on a
+    stand-in whose effects do nothing, one "improved" the held-out error by 0.025 without).
     """
     space = candidate_space(candidate, calibration)
     n = evaluator.n_runs
@@ -430,6 +442,13 @@ def try_candidate(
             popsize=popsize,
             maxiter=generations,
         )
+        if base_folds is not None:  # the base model's fold fit, effect hardly there
+            n_eff = len(candidate.params)
+            friction = [p.coord(base_folds[k][p.name]) for p in space.params[n_eff:]]
+            x_base = np.clip(np.concatenate([x0[:n_eff], friction]), *np.array(space.bounds()).T)
+            f_base = objective(x_base)
+            if f_base < f - 1e-12:
+                x, f = x_base, f_base
         fits.append(x)
         train_errors.append(f)
         config = space.config(calibration.config, x)
@@ -643,6 +662,7 @@ def run_search(
     maxiter: int = 6,
     log: Callable[[str], None] | None = None,
     on_fold: Callable[[], None] | None = None,
+    transfer_tolerance: float = 0.0,
 ) -> tuple[list[CandidateResult], CandidateResult]:
     """Try every candidate; returns the results and the base model's own cross-validation.
 
@@ -654,7 +674,11 @@ def run_search(
     runs = tuple(range(evaluator.n_runs))
     fitted = evaluator.losses(("calibrated",), calibration.config, runs)
 
-    def fit(candidate: Candidate, reference_losses: np.ndarray) -> CandidateResult:
+    def fit(
+        candidate: Candidate,
+        reference_losses: np.ndarray,
+        base_folds: Sequence[dict[str, float]] | None = None,
+    ) -> CandidateResult:
         return try_candidate(
             evaluator,
             candidate,
@@ -665,6 +689,7 @@ def run_search(
             popsize=popsize,
             maxiter=maxiter,
             on_fold=on_fold,
+            base_folds=base_folds,
         )
 
     base = fit(BASE_CANDIDATE, fitted)
@@ -673,8 +698,18 @@ def run_search(
             f"base model: held-out error {base.error_after:.4f} (in-sample "
             f"{float(np.mean(fitted)):.4f})"
         )
-    results = [fit(cand, base.run_losses) for cand in candidates]
-    base = transfer_base(evaluator, calibration, folds, base, results, fitted, seed=seed)
+    # a candidate's family includes the base model's fold fits (try_candidate)
+    results = [fit(cand, base.run_losses, base.fold_params) for cand in candidates]
+    base = transfer_base(
+        evaluator,
+        calibration,
+        folds,
+        base,
+        results,
+        fitted,
+        seed=seed,
+        tolerance=transfer_tolerance,
+    )
     if log is not None:
         log(f"base model, with the candidates' friction tried: held-out {base.error_after:.4f}")
     results = [rescore(res, base.run_losses, seed, evaluator.take_clusters) for res in results]
@@ -717,9 +752,11 @@ def transfer_base(
     reference_losses: np.ndarray,
     *,
     seed: int = 0,
+    tolerance: float = 0.0,
 ) -> CandidateResult:
     """The base model's fold fits, each replaced by the best *training* fit among its own and
-    every candidate's friction parameters with the effect switched off.
+    every candidate's friction parameters with the effect switched off, where that fits the
+    training runs better than its own by more than ``tolerance``.
 
     Every candidate searches the friction parameters too, with a larger population than the
     base model's own fit (its effect's parameters add dimensions), so a candidate could win
@@ -729,6 +766,14 @@ def transfer_base(
     search effort; what an effect keeps over that is its own. ``reference_losses``: the
     calibrated base's in-sample per-run losses (what the base's ``improvement`` is against);
     ``seed``: of its bootstrap, as in :func:`try_candidate`.
+
+    ``tolerance``: the diagnosis passes the session error's spread under tiny friction
+    perturbations (:class:`NoiseSpread`). A training gain smaller than that is sensitive
+    dependence, not better friction, and taking the least of one such draw per candidate is
+    a selection that only the base model would get: on a modal simulator's control session it
+    swapped two fold fits for frictions 0.1-0.6 % away that fitted the training runs better by
+    0.0017 and the held-out runs worse by 0.021, and every candidate that had kept the base
+    model's friction then "beat" it.
     """
     n = evaluator.n_runs
     all_runs = tuple(range(n))
@@ -743,10 +788,13 @@ def transfer_base(
             r.fold_params[k] for r in results if len(r.fold_params) > k
         ]
         best: tuple[float, np.ndarray, SimConfig, Any] | None = None
-        for values in options:
+        own = math.inf
+        for i, values in enumerate(options):
             u, config, key = _as_base_model(evaluator, calibration, values)
             err = float(np.mean(evaluator.losses(key, config, train)))
-            if best is None or err < best[0] - 1e-12:
+            if i == 0:
+                own = err
+            if best is None or (err < best[0] - 1e-12 and err < own - tolerance):
                 best = (err, u, config, key)
         assert best is not None
         err, u, config, key = best
