@@ -1285,6 +1285,27 @@ def test_a_fit_at_the_edge_of_its_range_is_flagged():
     assert params_at_bounds(space, at_low) == ["speed_ratio", "q"]
 
 
+def test_an_edge_where_the_effect_vanishes_is_told_from_a_limit():
+    import types
+
+    from playmap.diagnose.search import CANDIDATES, candidate_space, params_at_weak_end
+
+    calibration = types.SimpleNamespace(params={"mu_s": 0.8, "mu_d_over_mu_s": 0.4, "v0_m_s": 0.1})
+    by_name = {c.name: c for c in CANDIDATES}
+    growth = by_name["contact_growth"]  # growth 0..1, weak at 0
+    space = candidate_space(growth, calibration)
+    base = list(space.coords(sim_config())[2:])
+    assert params_at_weak_end(growth, space, np.array([0.001, -3.0, *base])) == ["growth"]
+    assert params_at_weak_end(growth, space, np.array([0.999, -3.0, *base])) == []  # a limit
+    assert params_at_weak_end(growth, space, np.array([0.5, -3.0, *base])) == []
+    hair = by_name["bow_hair_compliance"]  # weak at the stiffest, most damped end
+    space = candidate_space(hair, calibration)
+    stiff = np.array([np.log10(5e5), np.log10(30.0), *base])
+    assert params_at_weak_end(hair, space, stiff) == ["stiffness_n_m", "damping_kg_s"]
+    soft = np.array([np.log10(5e3), np.log10(30.0), *base])
+    assert params_at_weak_end(hair, space, soft) == ["damping_kg_s"]
+
+
 def _summary_report(**changes):
     from playmap.diagnose.report import Report
 
@@ -1333,6 +1354,19 @@ def test_the_summary_flags_edge_fits_and_components_the_effect_made_worse():
     assert "Made worse by the chosen effect: regime (0.250 → 0.750, weight 0" in text
     quiet = _summary_report(worsened=[], candidates=[]).summary_markdown()
     assert "Made worse" not in quiet and "edge of its search range" not in quiet
+    assert "vanishes" not in text and "vanishes" not in quiet
+    inert = {
+        "effect": "contact_growth",
+        "error_after": 0.4,
+        "improvement": 0.0,
+        "improvement_se": 0.0,
+        "params": {"growth": 0.0, "time_constant_s": 1e-3},
+        "at_bounds": ["growth"],
+        "at_weak_end": ["growth"],
+    }
+    text = _summary_report(candidates=[inert]).summary_markdown()
+    assert "growth = 0†" in text and "growth = 0*" not in text
+    assert "where the effect vanishes" in text and "edge of its search range:" not in text
 
 
 @pytest.mark.parametrize(

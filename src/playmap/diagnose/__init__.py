@@ -689,6 +689,7 @@ def diagnose(
             "fold_params": r.fold_params,
             "evaluations": r.evaluations,
             "at_bounds": r.at_bounds,
+            "at_weak_end": r.at_weak_end,
         }
         for r in results
     ]

@@ -177,12 +177,15 @@ class Report:
             "| effect | error after | improvement | ± SE | parameters |",
             "| --- | --- | --- | --- | --- |",
         ]
-        at_bound = False
+        at_bound = at_weak = False
         for c in self.candidates:
-            edge = set(c.get("at_bounds", ()))
+            weak = set(c.get("at_weak_end", ()))
+            edge = set(c.get("at_bounds", ())) - weak
             at_bound = at_bound or bool(edge & set(c["params"]))
+            at_weak = at_weak or bool(weak & set(c["params"]))
             params = ", ".join(
-                f"{k} = {_fmt(v)}" + ("*" if k in edge else "") for k, v in c["params"].items()
+                f"{k} = {_fmt(v)}" + ("*" if k in edge else "†" if k in weak else "")
+                for k, v in c["params"].items()
             )
             lines.append(
                 f"| {c['effect']} | {c['error_after']:.4f} | {c['improvement']:+.4f} | "
@@ -193,6 +196,12 @@ class Report:
                 "",
                 "\\* at an edge of its search range: the best value may lie beyond it, so it "
                 "is a limit, not an estimate.",
+            ]
+        if at_weak:
+            lines += [
+                "",
+                "† at the end of its search range where the effect vanishes: the fit found no "
+                "use for the effect.",
             ]
         lines += [
             "",

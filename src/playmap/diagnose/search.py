@@ -314,6 +314,8 @@ class CandidateResult:
     at_bounds : names of the chosen fit's parameters (effect and base friction) that sit at
         an edge of their search range (within :data:`AT_BOUND_SHARE` of it): the best fit
         may lie outside the range, so that value is a limit, not an estimate.
+    at_weak_end : the effect parameters of ``at_bounds`` whose edge is the end where the
+        effect vanishes (:func:`params_at_weak_end`): the fit found no use for the effect.
     """
 
     effect: str
@@ -330,6 +332,7 @@ class CandidateResult:
     evaluations: int
     fold_params: list[dict[str, float]] = field(default_factory=list)
     at_bounds: list[str] = field(default_factory=list)
+    at_weak_end: list[str] = field(default_factory=list)
 
 
 #: A fitted coordinate within this share of its range from an edge is reported at that bound.
@@ -345,6 +348,21 @@ def params_at_bounds(space: ParamSpace, u: np.ndarray) -> list[str]:
         margin = AT_BOUND_SHARE * (hi - lo)
         if x <= lo + margin or x >= hi - margin:
             out.append(p.name)
+    return out
+
+
+def params_at_weak_end(candidate: Candidate, space: ParamSpace, u: np.ndarray) -> list[str]:
+    """Names of ``candidate``'s effect parameters that sit at the edge of their range where
+    the effect vanishes (its ``weak`` value lies at that edge too; contact growth 0, the
+    stiffest hair), in the optimiser vector ``u`` of ``space``."""
+    out = []
+    for p, w, x in zip(candidate.params, candidate.weak, u, strict=False):
+        lo, hi = p.bounds()
+        margin = AT_BOUND_SHARE * (hi - lo)
+        for edge in (lo, hi):
+            if abs(x - edge) <= margin and abs(p.coord(w) - edge) <= margin:
+                out.append(p.name)
+                break
     return out
 
 
@@ -488,6 +506,7 @@ def try_candidate(
             for x in fits
         ],
         at_bounds=params_at_bounds(space, fits[best]),
+        at_weak_end=params_at_weak_end(candidate, space, fits[best]),
     )
 
 
