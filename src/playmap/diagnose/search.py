@@ -339,31 +339,33 @@ class CandidateResult:
 AT_BOUND_SHARE = 0.01
 
 
+def _edge_of(p: Param, x: float) -> float | None:
+    """The bound of ``p``'s range that optimiser coordinate ``x`` sits at (within
+    :data:`AT_BOUND_SHARE` of the range), or None."""
+    lo, hi = p.bounds()
+    margin = AT_BOUND_SHARE * (hi - lo)
+    if x <= lo + margin:
+        return lo
+    if x >= hi - margin:
+        return hi
+    return None
+
+
 def params_at_bounds(space: ParamSpace, u: np.ndarray) -> list[str]:
     """Names of the parameters of optimiser vector ``u`` within :data:`AT_BOUND_SHARE` of
     their range's edge (in the optimiser's coordinate: log10 where the parameter is log)."""
-    out = []
-    for p, x in zip(space.params, u, strict=True):
-        lo, hi = p.bounds()
-        margin = AT_BOUND_SHARE * (hi - lo)
-        if x <= lo + margin or x >= hi - margin:
-            out.append(p.name)
-    return out
+    return [p.name for p, x in zip(space.params, u, strict=True) if _edge_of(p, x) is not None]
 
 
 def params_at_weak_end(candidate: Candidate, space: ParamSpace, u: np.ndarray) -> list[str]:
     """Names of ``candidate``'s effect parameters that sit at the edge of their range where
     the effect vanishes (its ``weak`` value lies at that edge too; contact growth 0, the
     stiffest hair), in the optimiser vector ``u`` of ``space``."""
-    out = []
-    for p, w, x in zip(candidate.params, candidate.weak, u, strict=False):
-        lo, hi = p.bounds()
-        margin = AT_BOUND_SHARE * (hi - lo)
-        for edge in (lo, hi):
-            if abs(x - edge) <= margin and abs(p.coord(w) - edge) <= margin:
-                out.append(p.name)
-                break
-    return out
+    return [
+        p.name
+        for p, w, x in zip(candidate.params, candidate.weak, u, strict=False)
+        if (edge := _edge_of(p, x)) is not None and _edge_of(p, p.coord(w)) == edge
+    ]
 
 
 def _training_runs(all_runs: tuple[int, ...], test: np.ndarray) -> tuple[int, ...]:
@@ -806,16 +808,14 @@ def transfer_base(
         options = [base.fold_params[k]] + [
             r.fold_params[k] for r in results if len(r.fold_params) > k
         ]
-        best: tuple[float, np.ndarray, SimConfig, Any] | None = None
-        own = math.inf
-        for i, values in enumerate(options):
+        scored = []
+        for values in options:
             u, config, key = _as_base_model(evaluator, calibration, values)
-            err = float(np.mean(evaluator.losses(key, config, train)))
-            if i == 0:
-                own = err
-            if best is None or (err < best[0] - 1e-12 and err < own - tolerance):
-                best = (err, u, config, key)
-        assert best is not None
+            scored.append((float(np.mean(evaluator.losses(key, config, train))), u, config, key))
+        own = best = scored[0]
+        for option in scored[1:]:
+            if option[0] < best[0] - 1e-12 and option[0] < own[0] - tolerance:
+                best = option
         err, u, config, key = best
         comps = evaluator.components(key, config, tuple(test.tolist()))
         held_comps[test] = comps
