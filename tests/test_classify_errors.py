@@ -85,3 +85,25 @@ def test_classify_run_of_an_array_says_it_takes_a_run_and_classify_takes_arrays(
     rule = r"^classify_run\(\) takes a Run from simulate\(\); got ndarray \(classify\("
     with pytest.raises(TypeError, match=rule):
         classify_run(np.zeros(8820))
+
+
+def test_a_classifier_config_takes_numpy_numbers_and_refuses_what_is_no_number(run):
+    from playmap.classify import ClassifierConfig
+
+    given = ClassifierConfig(steady_periods=np.int64(8), min_drop_snr=np.float32(5.0))
+    plain = ClassifierConfig(steady_periods=8, min_drop_snr=5.0)
+    assert given == plain
+    assert type(given.steady_periods) is int and type(given.min_drop_snr) is float
+    x = run.bridge_force_n
+    fs, f0 = run.sample_rate_hz, run.f0_hz
+    assert classify(x, fs, f0, beta=0.1, config=given) == classify(
+        x, fs, f0, beta=0.1, config=plain
+    )
+    for bad, rule in (
+        ({"steady_periods": True}, "steady_periods must be an integer >= 2"),
+        ({"steady_periods": np.float64(8.0)}, "steady_periods must be an integer >= 2"),
+        ({"min_drop_snr": "6"}, "min_drop_snr must be a number"),
+        ({"min_drop_snr": False}, "min_drop_snr must be a number"),
+    ):
+        with pytest.raises(ValueError, match=rule):
+            ClassifierConfig(**bad)

@@ -61,6 +61,62 @@ def test_linear_axis_has_constant_step() -> None:
     assert all(s == pytest.approx(0.5) for s in steps)
 
 
+def test_ranged_axes_are_numpys_own_values_to_the_last_bit() -> None:
+    import numpy as np
+
+    cfg = sweep_from_mapping(
+        {
+            "grid": {
+                "force": {"start": 0.03, "stop": 3.0, "num": 37, "spacing": "log"},
+                "beta": {"start": 0.02, "stop": 0.3, "num": 29},
+            }
+        }
+    )
+    # so that ds.sel(force=np.geomspace(...)[k]) finds its cell without method="nearest"
+    assert cfg.axes[0].values == tuple(np.geomspace(0.03, 3.0, 37))
+    assert cfg.axes[1].values == tuple(np.linspace(0.02, 0.3, 29))
+
+
+def test_numpy_values_in_a_python_grid_make_the_same_sweep_as_plain_ones() -> None:
+    import numpy as np
+
+    plain = sweep_from_mapping(
+        {
+            "grid": {
+                "force": {"values": [0.1, 0.5, 2.0]},
+                "beta": {"start": 0.05, "num": 3, "stop": 0.2},
+            }
+        }
+    )
+    numpy = sweep_from_mapping(
+        {
+            "grid": {
+                "force": {"values": np.array([0.1, 0.5, 2.0])},
+                "beta": {"start": np.float64(0.05), "stop": np.float64(0.2), "num": np.int64(3)},
+            }
+        }
+    )
+    assert numpy.axes == plain.axes and numpy.sha256() == plain.sha256()
+    assert all(type(v) is float for a in numpy.axes for v in a.values)
+    as_tuple = sweep_from_mapping({"grid": {"force": {"values": (np.float32(0.5), 1)}}})
+    assert as_tuple.axes[0].values == (0.5, 1.0)
+    with pytest.raises(InputError, match=r"grid\.force\.values: must be a non-empty list"):
+        sweep_from_mapping({"grid": {"force": {"values": np.ones((2, 2))}}})
+    with pytest.raises(InputError, match=r"grid\.force\.num: must be an integer"):
+        sweep_from_mapping({"grid": {"force": {"start": 0.1, "stop": 1.0, "num": np.float64(3)}}})
+
+
+def test_the_placeholder_at_a_swept_path_does_not_enter_the_hash(sweep_file: Path) -> None:
+    plain = load_sweep_config(sweep_file)
+    # gesture.force_n is swept: its base value is a placeholder no cell uses, so a --set of
+    # it resumes the same store; gesture.bow_speed_m_s is not swept, and a --set of it is a
+    # different sweep
+    assert load_sweep_config(sweep_file, ["gesture.force_n=3.0"]).sha256() == plain.sha256()
+    assert load_sweep_config(sweep_file, ["gesture.beta=0.3"]).sha256() == plain.sha256()
+    assert load_sweep_config(sweep_file, ["gesture.bow_speed_m_s=0.3"]).sha256() != plain.sha256()
+    assert load_sweep_config(sweep_file, ["grid.force.num=5"]).sha256() != plain.sha256()
+
+
 def test_set_overrides_values_and_grid(sweep_file: Path) -> None:
     cfg = load_sweep_config(
         sweep_file, ["gesture.bow_speed_m_s=0.25", "grid.force.num=3", "friction.law='exponential'"]

@@ -101,7 +101,7 @@ def test_disabled_effects_reproduce_the_base_model_bit_for_bit(law):
 
 
 # ---- torsion --------------------------------------------------------------------------------
-def _torsional_free_decay(beta: float, speed_ratio: float, q: float):
+def _torsional_free_decay(beta: float, speed_ratio: float, q: float, rigid_at_dc: str = "false"):
     """Surface velocity at the bow after a torsional pulse leaves it toward the nut, bow lifted:
     ``(v, sample rate, f0)``; there is no transverse motion without bow force."""
     inputs = _free_inputs(
@@ -110,6 +110,7 @@ def _torsional_free_decay(beta: float, speed_ratio: float, q: float):
         "effects.torsion.enabled=true",
         f"effects.torsion.speed_ratio={speed_ratio}",
         f"effects.torsion.q={q}",
+        f"effects.torsion.rigid_at_dc={rigid_at_dc}",
     )
     pulse = np.exp(-0.5 * ((np.arange(40) - 20) / 1.5) ** 2)
     _, out = run_kernel(inputs, initial_torsional_nut_wave_m_s=pulse)
@@ -149,10 +150,12 @@ def test_torsional_wave_returns_at_the_torsional_delays(beta, speed_ratio):
     assert period - d_bridge_meas == pytest.approx(d_nut, rel=0.01)
 
 
+@pytest.mark.parametrize("rigid_at_dc", ["false", "true"])
 @pytest.mark.parametrize("q", [45.0, 20.0])
-def test_torsional_wave_decays_at_its_q(q):
-    """The torsional fundamental of the free string decays at sigma = pi f_t / Q_t."""
-    v, fs, f0 = _torsional_free_decay(BETA, 5.2, q)
+def test_torsional_wave_decays_at_its_q(q, rigid_at_dc):
+    """The torsional fundamental of the free string decays at sigma = pi f_t / Q_t, whether or
+    not the lines' ends hold a static twist."""
+    v, fs, f0 = _torsional_free_decay(BETA, 5.2, q, rigid_at_dc)
     f_t = 5.2 * f0
     nw = int(round(4 * _torsional_period(v, fs, f_t)))
     w = np.hanning(nw)
@@ -162,6 +165,54 @@ def test_torsional_wave_decays_at_its_q(q):
     amps = np.array([abs(np.sum(v[s : s + nw] * w * phasor)) for s in starts])
     sigma = -np.polyfit((starts + nw / 2) / fs, np.log(amps), 1)[0]
     assert math.pi * f_t / sigma == pytest.approx(q, rel=0.03)
+
+
+def _held_bridge_force(*extra: str) -> np.ndarray:
+    """A bow that never lets go, at 2 mm/s and 60 N, ends rigid at DC: the period-averaged
+    bridge force at 0.1, 0.2 and 0.3 s."""
+    run = simulate(
+        cello_d(
+            "gesture.force_n=60",
+            "gesture.bow_speed_m_s=0.002",
+            "gesture.duration_s=0.3",
+            f"gesture.beta={BETA}",
+            "string.rigid_at_dc=true",
+            *extra,
+        )
+    )
+    assert run.stuck.all()
+    p = int(round(PERIOD))
+    return np.array(
+        [run.bridge_force_n[int(t * FS) - p : int(t * FS)].mean() for t in (0.1, 0.2, 0.3)]
+    )
+
+
+@pytest.mark.parametrize(
+    ("impedance_ratio", "speed_ratio", "q", "tolerance"),
+    [(3.3, 5.2, 45.0, 0.01), (1.5, 3.0, 17.0, 0.04)],
+)
+def test_a_static_twist_held_by_the_bow_does_not_leak(impedance_ratio, speed_ratio, q, tolerance):
+    """The string is clamped in rotation at both ends, so a twist held by the bow stays. The
+    bow point's displacement is then shared between deflection and twist as their static
+    stiffnesses say, Z0 c : Z_t c_t, and the bridge force is 1 / (1 + 1 / (Z_t c_t / Z0 c))
+    of the one without torsion, at every instant (``effects.torsion.rigid_at_dc = true``). A
+    torsional line whose ends leak at DC (the one-pole alone, the default) lets the twist grow
+    without bound instead, and the bridge force falls away over time."""
+    params = (
+        "effects.torsion.enabled=true",
+        f"effects.torsion.impedance_ratio={impedance_ratio}",
+        f"effects.torsion.speed_ratio={speed_ratio}",
+        f"effects.torsion.q={q}",
+    )
+    without = _held_bridge_force()
+    ratio = _held_bridge_force(*params, "effects.torsion.rigid_at_dc=true") / without
+    static = 1.0 / (1.0 + 1.0 / (impedance_ratio * speed_ratio))
+    # the loss at f_t makes the line's ends yield a little, more the lossier the line, as the
+    # string's ends do (docs/design/kernel.md): the twist is a little larger, never smaller
+    assert np.all(ratio <= static + 1e-3) and np.all(ratio >= static - tolerance)
+    assert np.ptp(ratio) < 1e-3  # no leak over time
+    leaky = _held_bridge_force(*params, "effects.torsion.rigid_at_dc=false") / without
+    assert leaky[2] < leaky[0] - 0.1 and leaky[2] < static - 0.2
 
 
 def test_torsion_does_not_shrink_the_helmholtz_region():

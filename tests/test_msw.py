@@ -33,13 +33,15 @@ def test_kernel_is_deterministic_with_every_effect():
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
 
 
-def test_string_with_torsion_and_dispersion_is_passive_with_the_bow_lifted():
+@pytest.mark.parametrize("rigid_at_dc", ["false", "true"])
+def test_string_with_torsion_and_dispersion_is_passive_with_the_bow_lifted(rigid_at_dc):
     """Transverse and torsional pulses on the free string, stiffness on: the energy per
-    period never grows."""
+    period never grows (with the torsional lines' ends rigid at DC too)."""
     cfg = cello_d(
         "gesture.force_n=1e-12",
         "gesture.duration_s=0.5",
         "effects.torsion.enabled=true",
+        f"effects.torsion.rigid_at_dc={rigid_at_dc}",
         "effects.bending_stiffness.enabled=true",
         "effects.bending_stiffness.inharmonicity=3e-4",
     )
@@ -116,6 +118,12 @@ def test_base_loop_is_the_full_loop_without_effects(law, early_stop, rigid_at_dc
         ('friction.law="thermal"', 'friction.thermal.heat_model="diffusion"'),
         ("effects.torsion.enabled=true", 'friction.law="thermal"'),
         ("effects.torsion.enabled=true", "string.rigid_at_dc=true"),
+        ("effects.torsion.enabled=true", "effects.torsion.rigid_at_dc=true"),
+        (
+            "effects.torsion.enabled=true",
+            "effects.torsion.rigid_at_dc=true",
+            "effects.thermal.enabled=true",
+        ),
     ],
 )
 def test_torsion_thermal_loop_is_the_full_loop(extra):

@@ -594,7 +594,10 @@ class TorsionEffect:
     ``impedance_ratio`` Z_t/Z0, > 0 (3.3 [V]/[S]; "typically 2 to 4" [S]); ``q`` torsional Q,
     > 0 (45 [S]; Bavu et al. 57 on the instrument, 17 on a monochord; mdw 29). The torsional
     round trips are ``beta P / speed_ratio`` (bridge side) and ``(1 - beta) P / speed_ratio``
-    samples, ``P = fs / f0``. See docs/design/effects.md.
+    samples, ``P = fs / f0``. ``rigid_at_dc``: the lines' ends hold a static twist (unit
+    reflection at DC, the loss at the torsional fundamental and at three times it unchanged),
+    as a string clamped at bridge and nut does; off by default, where a twist leaks away a
+    few % a round trip (docs/design/effects.md says why it is not the default yet).
     """
 
     SECTION: ClassVar[str] = "effects.torsion"
@@ -602,6 +605,7 @@ class TorsionEffect:
     speed_ratio: float = 5.2
     impedance_ratio: float = 3.3
     q: float = 45.0
+    rigid_at_dc: bool = False
 
     def __post_init__(self) -> None:
         _plain_numbers(self, self.SECTION)
@@ -918,7 +922,17 @@ class SweepConfig:
         """Content hash of the resolved config, every axis value and the axes' order (the
         store's dimension order: a sweep of the same axes in another order lays its cells out
         otherwise, so it must not resume into the same store)."""
-        return sha256_of({"sweep": self.to_dict(), "axis_order": [a.name for a in self.axes]})
+        data = self.to_dict()
+        # the base config's value at a swept path is a placeholder that no cell uses: a --set
+        # of it must not refuse a resume of the same grid
+        for a in self.axes:
+            *sections, leaf = a.path.split(".")
+            table: Any = data
+            for part in sections:
+                table = table.get(part) if isinstance(table, dict) else None
+            if isinstance(table, dict):
+                table.pop(leaf, None)
+        return sha256_of({"sweep": data, "axis_order": [a.name for a in self.axes]})
 
     @property
     def shape(self) -> tuple[int, ...]:
@@ -990,17 +1004,15 @@ def _axis_from_table(name: str, table: Any, sim: SimConfig) -> Axis:
         )
         _require(spacing in ("log", "linear"), f"{key}.spacing", "must be 'log' or 'linear'")
         _require(stop > start or (num == 1 and stop == start), f"{key}.stop", "must be above start")
+        import numpy as np  # here, not at the top: `playmap --help` must not import numpy
+
+        # numpy's own spacing, to the last bit, so that ds.sel(force=np.geomspace(...)[k])
+        # finds its cell without method="nearest"
         if spacing == "log":
             _require(start > 0, f"{key}.start", "must be > 0 for log spacing")
-            vals = tuple(
-                float(start * (stop / start) ** (i / (num - 1))) if num > 1 else float(start)
-                for i in range(num)
-            )
+            vals = tuple(np.geomspace(start, stop, num).tolist())
         else:
-            vals = tuple(
-                float(start + (stop - start) * i / (num - 1)) if num > 1 else float(start)
-                for i in range(num)
-            )
+            vals = tuple(np.linspace(start, stop, num).tolist())
     # every value must give a valid config: check the extremes now, before any work
     for v in (min(vals), max(vals)):
         try:
@@ -1388,6 +1400,7 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
     sim = sim_from_mapping(data)
     grid = data.get("grid", {})
     _require(isinstance(grid, Mapping) and len(grid) > 0, "grid", "a sweep needs [grid.<name>]")
+    grid = {name: _plain_axis_table(table) for name, table in grid.items()}
     # from the declared sizes, before any axis is built: a typo of num = 1e8 took 30 s and
     # gigabytes to refuse
     cells = math.prod(_declared_size(table) for table in grid.values())
@@ -1406,6 +1419,24 @@ def sweep_from_mapping(data: Mapping[str, Any]) -> SweepConfig:
                     f"sweeps {a.path}, as grid.{written[j]} does: one axis per parameter",
                 )
     return SweepConfig(sim=sim, axes=axes, raw=dict(data))
+
+
+def _plain_axis_table(table: Any) -> Any:
+    """A grid axis table as TOML would give it, from what Python may give: numpy scalars as
+    Python numbers and a tuple or 1-D array of ``values`` as a list. Anything else is left for
+    :func:`_axis_from_table` to refuse with its own rule."""
+    if not isinstance(table, Mapping):
+        return table
+    out = dict(table)
+    for k in ("start", "stop", "num"):
+        if k in out and plain_number(out[k]) is not None:
+            out[k] = plain_number(out[k])
+    values = out.get("values")
+    if getattr(values, "ndim", None) == 1 and hasattr(values, "tolist"):  # a numpy array
+        values = values.tolist()
+    if isinstance(values, (list, tuple)):
+        out["values"] = [v if plain_number(v) is None else plain_number(v) for v in values]
+    return out
 
 
 def _declared_size(table: Any) -> int:

@@ -209,7 +209,7 @@ def mains_hum(x: np.ndarray, sample_rate_hz: float, f0_hz: float) -> np.ndarray:
     """
     hum = np.zeros(x.size)
     i0 = x.size // 2
-    t = np.arange(x.size) / sample_rate_hz
+    t_tail = np.arange(i0, x.size) / sample_rate_hz  # the whole record's axis only for a line
     tail = x[i0:]
     w = np.hanning(tail.size)
     for mains in MAINS_HZ:
@@ -217,7 +217,7 @@ def mains_hum(x: np.ndarray, sample_rate_hz: float, f0_hz: float) -> np.ndarray:
         near_string = min(abs(mains - f0_hz), abs(mains - 0.5 * f0_hz)) < 10.0
         if near_string or tail.size / sample_rate_hz < 3.0 / mains:
             continue
-        phase = 2.0 * np.pi * freqs[:, None] * t[None, i0:]
+        phase = 2.0 * np.pi * freqs[:, None] * t_tail[None, :]
         basis = np.stack([np.ones_like(phase), np.sin(phase), np.cos(phase)], axis=1)
         flat = basis.reshape(-1, tail.size)
         weighted = flat * w
@@ -227,7 +227,7 @@ def mains_hum(x: np.ndarray, sample_rate_hz: float, f0_hz: float) -> np.ndarray:
         coef = np.linalg.solve(gram, rhs[..., None])[..., 0]
         amplitude = np.hypot(coef[:, 1], coef[:, 2])
         if amplitude[0] > MAINS_LINE_RATIO * math.sqrt(float(np.mean(amplitude[1:] ** 2))):
-            arg = 2.0 * np.pi * mains * t
+            arg = 2.0 * np.pi * mains * (np.arange(x.size) / sample_rate_hz)
             hum += coef[0, 1] * np.sin(arg) + coef[0, 2] * np.cos(arg)
     return hum
 

@@ -284,6 +284,17 @@ def _restoration(reals: np.ndarray) -> tuple[float, ...]:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _torsion_restoration(reals: np.ndarray) -> tuple[float, ...]:
+    """The torsional lines' DC restoration, as :func:`_restoration` gives the ends':
+    ``(g, 1 - g, p, 1 - p)`` of the bridge-side line, then of the nut-side line."""
+    g_tb = reals[22]
+    g_tn = reals[23]
+    p_tb = reals[24]
+    p_tn = reals[25]
+    return g_tb, 1.0 - g_tb, p_tb, 1.0 - p_tb, g_tn, 1.0 - g_tn, p_tn, 1.0 - p_tn
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
 def _checked(out_v: np.ndarray, out_f: np.ndarray, result: int) -> int:
     """``result`` (the samples simulated), or ``STATUS_NONFINITE`` if any recorded ``v`` or
     ``f`` is not finite: the specialised loops test the recorded outputs once, at the end,
@@ -506,6 +517,13 @@ def _run_full(
     # the bridge-side torsional line's loss filter folded into its taps (see _run_tt)
     gtb0, gtb1, gtb2, gtb3 = nb0_tb * h_tb[0], nb0_tb * h_tb[1], nb0_tb * h_tb[2], nb0_tb * h_tb[3]
     htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
+    g_tb, gs_tb, p_tb, ps_tb, g_tn, gs_tn, p_tn, ps_tn = _torsion_restoration(reals)
+    # the bridge-side line's output, g_tb y1 + gs_tb (p_tb s + ps_tb y1), split as the solve
+    # needs it: ct1 y1 + ct2 s_old (1 and 0 without the restoration: bit for bit the one-pole)
+    ct1 = g_tb + gs_tb * ps_tb
+    ct2 = gs_tb * p_tb
+    ktb0 = ct1 * gtb0
+    tor_rigid = p_tb != 0.0 or p_tn != 0.0
 
     y_trans = 0.5 / z0
     y_tors = 0.5 / zt if torsion == 1 else 0.0
@@ -526,6 +544,10 @@ def _run_full(
     sn = 0.0
     wtb = 0.0
     wtn = 0.0
+    wtb1 = 0.0  # the torsional lines' one-pole states, and their DC restorations
+    wtn1 = 0.0
+    stb = 0.0
+    stn = 0.0
     slip_dir = 0  # 0 sticking, else the sign of x0 while slipping
     stick_samples = 0
     hair_x = 0.0
@@ -599,9 +621,19 @@ def _run_full(
         wtb_r = 0.0
         if torsion == 1:
             xtb = buf_tb[_u((t - m_tb + 1) & mask)]
-            wtb_r = _older(buf_tb, mask, t, m_tb, gtb1, gtb2, gtb3) + a1_tb * wtb
-            wtb = wtb_r + gtb0 * xtb
-            wtn = nb0_tn * _frac(buf_tn, mask, t, m_tn, htn0, htn1, htn2, htn3) + a1_tn * wtn
+            wtb_r1 = _older(buf_tb, mask, t, m_tb, gtb1, gtb2, gtb3) + a1_tb * wtb1
+            wtb1 = wtb_r1 + gtb0 * xtb
+            wtn1 = nb0_tn * _frac(buf_tn, mask, t, m_tn, htn0, htn1, htn2, htn3) + a1_tn * wtn1
+            if tor_rigid:
+                wtb_r = ct1 * wtb_r1 + ct2 * stb
+                stb = p_tb * stb + ps_tb * wtb1
+                wtb = g_tb * wtb1 + gs_tb * stb
+                stn = p_tn * stn + ps_tn * wtn1
+                wtn = g_tn * wtn1 + gs_tn * stn
+            else:  # the plain one-pole, without the restoration's arithmetic in the loop
+                wtb_r = wtb_r1
+                wtb = wtb1
+                wtn = wtn1
             vh += wtb + wtn
 
         # contact temperature and the friction levels it sets
@@ -632,7 +664,7 @@ def _run_full(
         elif hair_mode == 2:
             vc = vb + hair_xd
         if torsion == 1:
-            x0 = ((((vc - wn) - wtn) - wb) - wtb_r) - gtb0 * xtb
+            x0 = ((((vc - wn) - wtn) - wb) - wtb_r) - ktb0 * xtb
         else:
             x0 = ((vc - wn) - wb_r) - hb0 * xb
         if code == THERMAL:
@@ -859,6 +891,11 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
     gtb0, gtb1, gtb2, gtb3 = nb0_tb * h_tb[0], nb0_tb * h_tb[1], nb0_tb * h_tb[2], nb0_tb * h_tb[3]
     htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
+    g_tb, gs_tb, p_tb, ps_tb, g_tn, gs_tn, p_tn, ps_tn = _torsion_restoration(reals)
+    ct1 = g_tb + gs_tb * ps_tb  # as in _run_full
+    ct2 = gs_tb * p_tb
+    ktb0 = ct1 * gtb0
+    tor_rigid = p_tb != 0.0 or p_tn != 0.0
 
     y_trans = 0.5 / z0
     y_tors = 0.5 / zt if torsion_on else 0.0
@@ -876,6 +913,10 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
     sn = 0.0
     wtb = 0.0
     wtn = 0.0
+    wtb1 = 0.0  # the torsional lines' one-pole states, and their DC restorations
+    wtn1 = 0.0
+    stb = 0.0
+    stn = 0.0
     slip_dir = 0
     ambient = tparams[4] if thermal_mode > 0 else 0.0
     t_mu_hot = tparams[1] if thermal_mode > 0 else 0.0
@@ -972,17 +1013,27 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
         if torsion_on:
             itb = (t8 - off_tb) & mask8
             xtb = ring[_u(itb + 27)]
-            wtb_r = (
+            wtb_r1 = (
                 (gtb3 * ring[_u(itb + 3)] + gtb2 * ring[_u(itb + 11)]) + gtb1 * ring[_u(itb + 19)]
-            ) + a1_tb * wtb
-            wtb = wtb_r + gtb0 * xtb
+            ) + a1_tb * wtb1
+            wtb1 = wtb_r1 + gtb0 * xtb
             itn = (t8 - off_tn) & mask8
             x_tn = (
                 (htn3 * ring[_u(itn + 4)] + htn2 * ring[_u(itn + 12)]) + htn1 * ring[_u(itn + 20)]
             ) + htn0 * ring[_u(itn + 28)]
-            wtn = nb0_tn * x_tn + a1_tn * wtn
+            wtn1 = nb0_tn * x_tn + a1_tn * wtn1
+            if tor_rigid:
+                wtb_r = ct1 * wtb_r1 + ct2 * stb
+                stb = p_tb * stb + ps_tb * wtb1
+                wtb = g_tb * wtb1 + gs_tb * stb
+                stn = p_tn * stn + ps_tn * wtn1
+                wtn = g_tn * wtn1 + gs_tn * stn
+            else:
+                wtb_r = wtb_r1
+                wtb = wtb1
+                wtn = wtn1
             vh += wtb + wtn
-            x0 = ((((vb - wn) - wtn) - wb) - wtb_r) - gtb0 * xtb
+            x0 = ((((vb - wn) - wtn) - wb) - wtb_r) - ktb0 * xtb
         else:
             x0 = ((vb - wn) - wb_r) - hb0 * xb
 

@@ -172,7 +172,9 @@ def prepare(config: SimConfig) -> KernelInputs:
         loss1 = math.pi / tor.q
         f_ref = min(3.0 * ft0, 0.3 * fs)
         loss_ref = loss1 * f_ref / ft0
-        tb = design_loss_filter(0.5 * loss1, 0.5 * loss_ref, ft0, f_ref, fs, "effects.torsion.q")
+        tb = design_loss_filter(
+            0.5 * loss1, 0.5 * loss_ref, ft0, f_ref, fs, "effects.torsion.q", tor.rigid_at_dc
+        )
         tn = tb
         d_tb = g.beta * period / tor.speed_ratio - tb.phase_delay_f0
         d_tn = (1.0 - g.beta) * period / tor.speed_ratio - tn.phase_delay_f0
@@ -263,6 +265,10 @@ def prepare(config: SimConfig) -> KernelInputs:
             nut.gain,
             bridge.restore_pole,
             nut.restore_pole,
+            tb.gain,
+            tn.gain,
+            tb.restore_pole,
+            tn.restore_pole,
         ]
     )
     return KernelInputs(
