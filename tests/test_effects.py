@@ -157,7 +157,10 @@ def test_torsional_wave_decays_at_its_q(q, rigid_at_dc):
     not the lines' ends hold a static twist."""
     v, fs, f0 = _torsional_free_decay(BETA, 5.2, q, rigid_at_dc)
     f_t = 5.2 * f0
-    nw = int(round(4 * _torsional_period(v, fs, f_t)))
+    period = _torsional_period(v, fs, f_t)
+    # the filter's phase at f_t is taken off the lines, the restoration's too
+    assert period == pytest.approx(fs / f_t, rel=1e-3)
+    nw = int(round(4 * period))
     w = np.hanning(nw)
     phasor = np.exp(-2j * np.pi * f_t * np.arange(nw) / fs)
     t0 = int(np.argmax(np.abs(v) > 0.05 * np.abs(v).max()))
