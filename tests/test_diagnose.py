@@ -1440,3 +1440,25 @@ def test_declared_rigid_ends_have_their_yield_calibrated(tmp_path):
     string = load_sweep_config(config).sim.string
     assert string.rigid_at_dc and string.dc_corner_f0 == pytest.approx(corner)
     assert string.bridge_loss_share == pytest.approx(share)
+
+
+def test_a_regime_that_disagrees_on_two_more_runs_is_made_worse_at_any_session_size():
+    from playmap.diagnose import worsened_components
+    from playmap.diagnose.residual import COMPONENTS
+
+    def means(**given: float) -> dict[str, float]:
+        return {c: given.get(c, 0.1) for c in COMPONENTS}
+
+    def worse(before: dict, after: dict, n: int) -> list[str]:
+        return [w["component"] for w in worsened_components(before, after, n)]
+
+    # 1 of 32 runs disagreeing, then 4: the mean rises by 0.094 only, under the 0.1 bar
+    before, after = means(regime=1 / 32), means(regime=4 / 32)
+    assert worse(before, after, 32) == ["regime"]
+    assert worse(before, means(regime=2 / 32), 32) == []  # one more run is not enough
+    # at 16 runs two more runs are 0.125, over the bar either way; one more is not
+    assert worse(means(regime=0.0), means(regime=2 / 16), 16) == ["regime"]
+    assert worse(means(regime=0.0), means(regime=1 / 16), 16) == []
+    # a continuous component keeps the 0.1 bar whatever the number of runs
+    assert worse(means(pre_helmholtz=0.2), means(pre_helmholtz=0.29), 48) == []
+    assert worse(means(pre_helmholtz=0.2), means(pre_helmholtz=0.31), 48) == ["pre_helmholtz"]

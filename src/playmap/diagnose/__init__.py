@@ -71,6 +71,28 @@ REMOVED_SHARE = 0.3
 #: A component counts as made worse when the chosen effect raises its mean (0..1) by this
 #: much or more: 0.1, e.g. the regime disagreeing on 2 more runs of 16.
 WORSENED_BY = 0.1
+#: ... or, for the regime (a per-run 0 or 1), when it disagrees on this many more runs: at
+#: 32 runs 3 more disagreeing runs raise the mean by 0.094 only.
+WORSENED_REGIME_RUNS = 2
+
+
+def worsened_components(
+    mean_before: dict[str, float], mean_after: dict[str, float], n_runs: int
+) -> list[dict[str, Any]]:
+    """The components the chosen effect made worse, whatever their weight (regime and
+    pre-Helmholtz agreement weigh nothing in the combined error, but a user must hear of
+    them): a mean raised by :data:`WORSENED_BY`, or the regime disagreeing on
+    :data:`WORSENED_REGIME_RUNS` more runs."""
+    out = []
+    for c in COMPONENTS:
+        bar = WORSENED_BY
+        if c == "regime" and n_runs > 0:
+            bar = min(bar, WORSENED_REGIME_RUNS / n_runs - 1e-9)
+        if mean_after[c] - mean_before[c] >= bar:
+            out.append({"component": c, "before": mean_before[c], "after": mean_after[c]})
+    return out
+
+
 #: Stage 1 of the calibration: points of the mu_s grid.
 CALIBRATION_GRID_POINTS = 9
 #: Re-simulations of the calibrated model with tiny perturbations (the noise spread).
@@ -578,13 +600,7 @@ def diagnose(
             and mean_before[c] > 0
             and mean_before[c] - mean_after[c] >= REMOVED_SHARE * mean_before[c]
         ]
-        # what the chosen effect made worse, whatever its weight (regime and pre-Helmholtz
-        # agreement weigh nothing in the combined error, but a user must hear of them)
-        worsened = [
-            {"component": c, "before": mean_before[c], "after": mean_after[c]}
-            for c in COMPONENTS
-            if chosen is not None and mean_after[c] - mean_before[c] >= WORSENED_BY
-        ]
+        worsened = [] if chosen is None else worsened_components(mean_before, mean_after, n)
         # regimes of the simulations, by the project's classifier (as the recordings were)
         traces: list[Trace] = []
         regimes_before: list[str] = []
