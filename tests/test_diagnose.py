@@ -1082,8 +1082,9 @@ def test_diagnose_names_the_hidden_effect(diagnoses, effect):
     assert data["error_before"] < data["error_nominal"]
     expected = effect
     assert data["best_effect"] == expected, data["decision"]
-    # the machine's Q is not in instrument.toml: a loss-like verdict says it rests on the default
-    assert bool(data["caveats"]) == (expected in ("torsion", "bow_hair_compliance"))
+    # the machine's Q and sensor are not in instrument.toml: a loss-like or sensor-like verdict
+    # says what it rests on
+    assert bool(data["caveats"]) == (expected in ("torsion", "bow_hair_compliance", "thermal"))
     if expected == "none":
         assert data["error_after"] == data["error_before"]
         assert data["effect_params"] == {}
@@ -1390,6 +1391,28 @@ def test_a_loss_like_verdict_on_undeclared_losses_carries_a_caveat(best, declare
     if warned:
         assert "default 500" in caveats[0] and best in caveats[0] and "q_first" in caveats[0]
     # a report that does not say where its losses came from warns of nothing it cannot know
+    assert _summary_report(best_effect=best).caveats == []
+
+
+@pytest.mark.parametrize(
+    ("best", "modelled", "warned"),
+    [
+        ("bow_hair_compliance", False, True),
+        ("thermal", False, True),
+        ("thermal", True, False),  # a declared (or profiled) sensor: nothing to warn of
+        ("torsion", False, False),
+        ("none", False, False),
+    ],
+)
+def test_a_sensor_like_verdict_without_a_sensor_carries_a_caveat(best, modelled, warned):
+    # a control session of 32 runs, its 6 kHz sensor undeclared, was named hair compliance
+    # from the steady shape alone (docs/design/residual-metric.md)
+    report = _summary_report(best_effect=best, settings={"sensor_modelled": modelled})
+    caveats = report.as_dict()["caveats"]
+    assert bool(caveats) is warned
+    if warned:
+        assert "no sensor roll-off was declared" in caveats[0] and best in caveats[0]
+        assert "[sensor]" in caveats[0] and "**caveat:**" in report.summary_markdown()
     assert _summary_report(best_effect=best).caveats == []
 
 

@@ -759,6 +759,9 @@ def diagnose(
             "ranking": list(decision.ranking),
             "indistinguishable_from_best": list(decision.indistinguishable),
             "sensor_rolloff_hz": sensor_hz,
+            # declared (or given in Python), or profiled over cutoffs: not compared flat
+            "sensor_modelled": rcfg.sensor_cutoff_hz is not None
+            or bool(rcfg.sensor_cutoffs_harmonics),
             "nominal_losses": {
                 "q_first": nominal.string.q_first,
                 "q_ref": nominal.string.reference_q,

@@ -143,9 +143,10 @@ class Report:
     @property
     def caveats(self) -> list[str]:
         """Warnings about what the verdict rests on (:func:`loss_caveats`,
-        :func:`design_caveats`)."""
+        :func:`sensor_caveats`, :func:`design_caveats`)."""
         return [
             *loss_caveats(self.best_effect, self.settings.get("nominal_losses") or {}),
+            *sensor_caveats(self.best_effect, self.settings.get("sensor_modelled")),
             *design_caveats(self.runs, self.noise.get("takes_floor")),
         ]
 
@@ -332,6 +333,27 @@ def loss_caveats(best_effect: str, nominal_losses: dict[str, Any]) -> list[str]:
         "losses are not fitted; on an independent simulator's string of Q 90 the control "
         "session was named an effect like this one. Declare q_first (and q_ref, q_ref_hz) "
         "under [string] in instrument.toml, from a measured decay, to tell the two apart."
+    ]
+
+
+#: Effects that a sensor's low-pass imitates: it rounds the slip as hair compliance does and
+#: bends the Helmholtz corner as thermal friction does (docs/design/residual-metric.md).
+SENSOR_LIKE_EFFECTS = ("bow_hair_compliance", "thermal")
+
+
+def sensor_caveats(best_effect: str, sensor_modelled: bool | None) -> list[str]:
+    """What a verdict rests on that the session did not say: a sensor-like effect named where
+    the simulations were compared without a sensor roll-off, none declared or profiled
+    (``sensor_modelled`` False; None, a report that does not say, warns of nothing)."""
+    if best_effect not in SENSOR_LIKE_EFFECTS or sensor_modelled is not False:
+        return []
+    return [
+        f"no sensor roll-off was declared, so the simulations are compared unfiltered. A "
+        f"sensor's low-pass rounds the slip and bends the Helmholtz corner as {best_effect} "
+        "can; on a control session of 32 runs with an undeclared 6 kHz sensor (the test "
+        "machine's, nothing else hidden) bow_hair_compliance was named from the steady shape "
+        "alone. Declare cutoff_hz and order under [sensor] in instrument.toml to tell the "
+        "two apart."
     ]
 
 
