@@ -284,14 +284,45 @@ def _restoration(reals: np.ndarray) -> tuple[float, ...]:
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
-def _torsion_restoration(reals: np.ndarray) -> tuple[float, ...]:
+def _torsion_restoration(reals: np.ndarray) -> tuple[bool, tuple[float, ...]]:
     """The torsional lines' DC restoration, as :func:`_restoration` gives the ends':
-    ``(g, 1 - g, p, 1 - p)`` of the bridge-side line, then of the nut-side line."""
+    ``(on, coefficients)`` for :func:`_torsion_outputs`. ``on`` is False where both lines keep
+    the plain one-pole (``p`` 0 and ``g`` 1)."""
     g_tb = reals[22]
     g_tn = reals[23]
     p_tb = reals[24]
     p_tn = reals[25]
-    return g_tb, 1.0 - g_tb, p_tb, 1.0 - p_tb, g_tn, 1.0 - g_tn, p_tn, 1.0 - p_tn
+    gs_tb = 1.0 - g_tb
+    ps_tb = 1.0 - p_tb
+    # the bridge-side line's output g y1 + gs (p s + ps y1), split as the solve needs it:
+    # ct1 y1 + ct2 s_old
+    ct1 = g_tb + gs_tb * ps_tb
+    ct2 = gs_tb * p_tb
+    on = p_tb != 0.0 or p_tn != 0.0
+    return on, (ct1, ct2, g_tb, gs_tb, p_tb, ps_tb, g_tn, 1.0 - g_tn, p_tn, 1.0 - p_tn)
+
+
+@njit(cache=True, nogil=True, inline="always", error_model="numpy")
+def _torsion_outputs(
+    on: bool,
+    tr: tuple[float, ...],
+    wtb_r1: float,
+    wtb1: float,
+    wtn1: float,
+    stb: float,
+    stn: float,
+) -> tuple[float, float, float, float, float]:
+    """The torsional lines' outputs from their one-pole outputs ``wtb1``, ``wtn1`` (and
+    ``wtb_r1``, the bridge side's part that does not depend on the newest tap):
+    ``(wtb_r, wtb, wtn, stb, stn)`` with the restoration states ``stb``, ``stn`` advanced.
+    Without the restoration the one-poles' own, and no arithmetic."""
+    if not on:
+        return wtb_r1, wtb1, wtn1, stb, stn
+    ct1, ct2, g_tb, gs_tb, p_tb, ps_tb, g_tn, gs_tn, p_tn, ps_tn = tr
+    wtb_r = ct1 * wtb_r1 + ct2 * stb
+    stb = p_tb * stb + ps_tb * wtb1
+    stn = p_tn * stn + ps_tn * wtn1
+    return wtb_r, g_tb * wtb1 + gs_tb * stb, g_tn * wtn1 + gs_tn * stn, stb, stn
 
 
 @njit(cache=True, nogil=True, inline="always", error_model="numpy")
@@ -463,7 +494,8 @@ def _run_full(
     record, min_stop_helmholtz_sample, stop_periods_other]``. ``reals`` (float64):
     ``[b0_bridge, a1_bridge, b0_nut, a1_nut, zt, b0_tb, a1_tb, b0_tn, a1_tn, a_allpass,
     growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol,
-    gain_bridge, gain_nut, restore_pole_bridge, restore_pole_nut]`` (the ends' reflections as
+    gain_bridge, gain_nut, restore_pole_bridge, restore_pole_nut, gain_tb, gain_tn,
+    restore_pole_tb, restore_pole_tn]`` (the ends' and the torsional lines' reflections as
     :class:`playmap.physics.string.ReflectionFilter` computes them).
     ``record``: 0 nothing, 1 every output, 2 the bridge force (the base loop then leaves
     ``out_v``, ``out_f`` and ``out_stuck`` untouched; the other loops record everything as
@@ -517,13 +549,8 @@ def _run_full(
     # the bridge-side torsional line's loss filter folded into its taps (see _run_tt)
     gtb0, gtb1, gtb2, gtb3 = nb0_tb * h_tb[0], nb0_tb * h_tb[1], nb0_tb * h_tb[2], nb0_tb * h_tb[3]
     htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
-    g_tb, gs_tb, p_tb, ps_tb, g_tn, gs_tn, p_tn, ps_tn = _torsion_restoration(reals)
-    # the bridge-side line's output, g_tb y1 + gs_tb (p_tb s + ps_tb y1), split as the solve
-    # needs it: ct1 y1 + ct2 s_old (1 and 0 without the restoration: bit for bit the one-pole)
-    ct1 = g_tb + gs_tb * ps_tb
-    ct2 = gs_tb * p_tb
-    ktb0 = ct1 * gtb0
-    tor_rigid = p_tb != 0.0 or p_tn != 0.0
+    tor_rigid, tr = _torsion_restoration(reals)
+    ktb0 = tr[0] * gtb0  # the newest tap's weight in the output (gtb0 without restoration)
 
     y_trans = 0.5 / z0
     y_tors = 0.5 / zt if torsion == 1 else 0.0
@@ -624,16 +651,9 @@ def _run_full(
             wtb_r1 = _older(buf_tb, mask, t, m_tb, gtb1, gtb2, gtb3) + a1_tb * wtb1
             wtb1 = wtb_r1 + gtb0 * xtb
             wtn1 = nb0_tn * _frac(buf_tn, mask, t, m_tn, htn0, htn1, htn2, htn3) + a1_tn * wtn1
-            if tor_rigid:
-                wtb_r = ct1 * wtb_r1 + ct2 * stb
-                stb = p_tb * stb + ps_tb * wtb1
-                wtb = g_tb * wtb1 + gs_tb * stb
-                stn = p_tn * stn + ps_tn * wtn1
-                wtn = g_tn * wtn1 + gs_tn * stn
-            else:  # the plain one-pole, without the restoration's arithmetic in the loop
-                wtb_r = wtb_r1
-                wtb = wtb1
-                wtn = wtn1
+            wtb_r, wtb, wtn, stb, stn = _torsion_outputs(
+                tor_rigid, tr, wtb_r1, wtb1, wtn1, stb, stn
+            )
             vh += wtb + wtn
 
         # contact temperature and the friction levels it sets
@@ -891,11 +911,8 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
     hn0, hn1, hn2, hn3 = h_nut[0], h_nut[1], h_nut[2], h_nut[3]
     gtb0, gtb1, gtb2, gtb3 = nb0_tb * h_tb[0], nb0_tb * h_tb[1], nb0_tb * h_tb[2], nb0_tb * h_tb[3]
     htn0, htn1, htn2, htn3 = h_tn[0], h_tn[1], h_tn[2], h_tn[3]
-    g_tb, gs_tb, p_tb, ps_tb, g_tn, gs_tn, p_tn, ps_tn = _torsion_restoration(reals)
-    ct1 = g_tb + gs_tb * ps_tb  # as in _run_full
-    ct2 = gs_tb * p_tb
-    ktb0 = ct1 * gtb0
-    tor_rigid = p_tb != 0.0 or p_tn != 0.0
+    tor_rigid, tr = _torsion_restoration(reals)
+    ktb0 = tr[0] * gtb0
 
     y_trans = 0.5 / z0
     y_tors = 0.5 / zt if torsion_on else 0.0
@@ -1022,16 +1039,9 @@ def _tt_loop(args: tuple, torsion_on: bool, spec: int) -> int:
                 (htn3 * ring[_u(itn + 4)] + htn2 * ring[_u(itn + 12)]) + htn1 * ring[_u(itn + 20)]
             ) + htn0 * ring[_u(itn + 28)]
             wtn1 = nb0_tn * x_tn + a1_tn * wtn1
-            if tor_rigid:
-                wtb_r = ct1 * wtb_r1 + ct2 * stb
-                stb = p_tb * stb + ps_tb * wtb1
-                wtb = g_tb * wtb1 + gs_tb * stb
-                stn = p_tn * stn + ps_tn * wtn1
-                wtn = g_tn * wtn1 + gs_tn * stn
-            else:
-                wtb_r = wtb_r1
-                wtb = wtb1
-                wtn = wtn1
+            wtb_r, wtb, wtn, stb, stn = _torsion_outputs(
+                tor_rigid, tr, wtb_r1, wtb1, wtn1, stb, stn
+            )
             vh += wtb + wtn
             x0 = ((((vb - wn) - wtn) - wb) - wtb_r) - ktb0 * xtb
         else:
@@ -1483,7 +1493,8 @@ def run_msw(
     record, min_stop_helmholtz_sample, stop_periods_other]``. ``reals`` (float64):
     ``[b0_bridge, a1_bridge, b0_nut, a1_nut, zt, b0_tb, a1_tb, b0_tn, a1_tn, a_allpass,
     growth, growth_tau_samples, hair_k, hair_r, hair_m, dt, period_samples, stop_tol,
-    gain_bridge, gain_nut, restore_pole_bridge, restore_pole_nut]`` (the ends' reflections as
+    gain_bridge, gain_nut, restore_pole_bridge, restore_pole_nut, gain_tb, gain_tn,
+    restore_pole_tb, restore_pole_tn]`` (the ends' and the torsional lines' reflections as
     :class:`playmap.physics.string.ReflectionFilter` computes them).
     ``record``: 0 nothing, 1 every output, 2 the bridge force (the base loop then leaves
     ``out_v``, ``out_f`` and ``out_stuck`` untouched; the other loops record everything as
