@@ -218,6 +218,16 @@ def test_a_static_twist_held_by_the_bow_does_not_leak(impedance_ratio, speed_rat
     assert leaky[2] < leaky[0] - 0.1 and leaky[2] < static - 0.2
 
 
+def test_a_torsional_q_too_low_to_hold_a_twist_is_refused_not_leaked_in_silence():
+    from playmap.errors import InputError
+
+    on = ("effects.torsion.enabled=true", "effects.torsion.rigid_at_dc=true")
+    with pytest.raises(InputError, match=r"effects\.torsion\.q: 5 is too low for rigid_at_dc"):
+        prepare(cello_d(*on, "effects.torsion.q=5"))
+    assert prepare(cello_d(*on, "effects.torsion.q=17")).reals[24] > 0.0  # restored
+    assert prepare(cello_d("effects.torsion.enabled=true", "effects.torsion.q=5")).reals[24] == 0
+
+
 def test_torsion_does_not_shrink_the_helmholtz_region():
     """Coarse Schelleng map (14 forces x 3 betas, 1 s step starts): with torsion at least as
     many Helmholtz cells, and the lowest Helmholtz force at each beta no higher (the damped

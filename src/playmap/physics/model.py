@@ -175,6 +175,14 @@ def prepare(config: SimConfig) -> KernelInputs:
         tb = design_loss_filter(
             0.5 * loss1, 0.5 * loss_ref, ft0, f_ref, fs, "effects.torsion.q", tor.rigid_at_dc
         )
+        if tor.rigid_at_dc and tb.restore_pole == 0.0:
+            # the design fell back to the plain one-pole: say so rather than leak in silence
+            raise InputError(
+                "effects.torsion.q",
+                f"{tor.q:g} is too low for rigid_at_dc: a loss of {0.5 * loss1:.2f} neper a "
+                "reflection cannot be restored to unit gain at DC (raise q, or set "
+                "effects.torsion.rigid_at_dc = false)",
+            )
         tn = tb
         d_tb = g.beta * period / tor.speed_ratio - tb.phase_delay_f0
         d_tn = (1.0 - g.beta) * period / tor.speed_ratio - tn.phase_delay_f0
