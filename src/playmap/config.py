@@ -926,12 +926,7 @@ class SweepConfig:
         # the base config's value at a swept path is a placeholder that no cell uses: a --set
         # of it must not refuse a resume of the same grid
         for a in self.axes:
-            *sections, leaf = a.path.split(".")
-            table: Any = data
-            for part in sections:
-                table = table.get(part) if isinstance(table, dict) else None
-            if isinstance(table, dict):
-                table.pop(leaf, None)
+            set_path(data, a.path, None)
         return sha256_of({"sweep": data, "axis_order": [a.name for a in self.axes]})
 
     @property

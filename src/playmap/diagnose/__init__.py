@@ -87,6 +87,7 @@ def worsened_components(
     for c in COMPONENTS:
         bar = WORSENED_BY
         if c == "regime" and n_runs > 0:
+            # less a hair, so that exactly 2 more runs of n count despite the means' rounding
             bar = min(bar, WORSENED_REGIME_RUNS / n_runs - 1e-9)
         if mean_after[c] - mean_before[c] >= bar:
             out.append({"component": c, "before": mean_before[c], "after": mean_after[c]})
