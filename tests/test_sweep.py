@@ -806,6 +806,23 @@ def test_the_worker_warm_up_loads_the_kernels_in_a_thread() -> None:
     warmup.warm()  # what the thread ran (errors there are suppressed) runs without error
 
 
+def test_a_local_worker_logs_no_heartbeat_lost_to_a_stopping_driver() -> None:
+    """Ctrl-C closes the driver's scheduler first; a worker's heartbeat then in flight logged an
+    ERROR with a traceback (seen once in CI). The preload drops that record, and only it."""
+    import logging
+
+    from playmap import warmup
+
+    def record(msg: str) -> logging.LogRecord:
+        return logging.LogRecord("distributed.worker", logging.ERROR, "", 0, msg, None, None)
+
+    warmup.dask_setup(worker=None).join(timeout=600)
+    logger = logging.getLogger("distributed.worker")
+    assert not logger.filter(record("Failed to communicate with scheduler during heartbeat."))
+    assert logger.filter(record("Unexpected exception during heartbeat. Closing worker."))
+    assert logger.filter(record("Compute Failed"))
+
+
 def test_a_cluster_that_cannot_be_reached_leaves_no_store(tmp_path: Path, monkeypatch) -> None:
     """``--scheduler`` at an address where nothing listens: refused (exit 2 in the CLI), and
     neither a grid's store nor a session's is left behind, empty (a session's was)."""

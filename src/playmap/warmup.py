@@ -52,6 +52,16 @@ def _not_a_cancelled_task(record: logging.LogRecord) -> bool:
     return "ended with CancelledError" not in record.getMessage()
 
 
+def _not_a_lost_heartbeat(record: logging.LogRecord) -> bool:
+    # A local worker's scheduler runs in the driver. When the driver stops (Ctrl-C, an
+    # error) the scheduler closes first, and a heartbeat already on its way fails with an
+    # ERROR and a traceback; the driver has already said why it stops. A worker that really
+    # loses its scheduler is closed by distributed and reported by the driver as lost.
+    return not record.getMessage().startswith(
+        "Failed to communicate with scheduler during heartbeat"
+    )
+
+
 def dask_setup(worker: Any) -> threading.Thread:
     """``distributed``'s preload hook: start :func:`warm` in a daemon thread (returned; the
     hook's caller ignores it), and make the worker ignore SIGINT.
@@ -63,6 +73,7 @@ def dask_setup(worker: Any) -> threading.Thread:
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.getLogger("distributed.worker.state_machine").addFilter(_not_a_cancelled_task)
+    logging.getLogger("distributed.worker").addFilter(_not_a_lost_heartbeat)
     thread = threading.Thread(target=_warm_quietly, name="playmap-warmup", daemon=True)
     thread.start()
     return thread
